@@ -190,7 +190,7 @@ def build_vehicle_fmu(vehicle: Vehicle, out: Path, irregularity: Irregularity | 
     }
     package = Path(vehicle_models.__file__).parent
     files = {f"{model_id}_config.json": json.dumps(config).encode(),
-             f"{model_id}_engine/__init__.py": b"from . import contact, dynamics, irregularity, vehicle\n"}
-    for module in ("vehicle", "contact", "irregularity", "dynamics"):
+             f"{model_id}_engine/__init__.py": b"from . import contact, contact_newton, dynamics, irregularity, vehicle\n"}
+    for module in ("vehicle", "contact", "contact_newton", "irregularity", "dynamics"):
         files[f"{model_id}_engine/{module}.py"] = (package / f"{module}.py").read_bytes()
     return package_fmu(Path(vehicle_slave.__file__), "VehicleFmu", model_id, files, variables, out)

@@ -9,14 +9,24 @@ exact for the periodic track whatever the wheels' speed history, with h the
 step-invariant kernel of :mod:`fmu_track.kernel`, interpolated linearly in the offset and
 in the source position within the bay.
 
-The module imports nothing else from the package: the track FMU carries it alone, with
-the kernel tables (any object with the attributes of :class:`fmu_track.kernel.Kernel`).
+The sum has two implementations of the same arithmetic: a compiled loop (numba, when it
+is installed) and vectorised numpy, which the tests hold equal to rounding.  The module
+imports nothing else from the package: the track FMU carries it alone, with the kernel
+tables (any object with the attributes of :class:`fmu_track.kernel.Kernel`).
 """
 import numpy as np
+
+try:
+    import numba
+except ImportError:  # the FMU still runs, on the numpy sum
+    numba = None
 
 
 class Convolution:
     """Force history of a set of wheels and the track's response to it.
+
+    `compiled` picks the implementation: None takes the compiled loop when numba is
+    installed, False forces the numpy sum.
 
     >>> from fmu_track.kernel import build_kernel
     >>> from fmu_track.site import load_site
@@ -28,35 +38,38 @@ class Convolution:
     True
     """
 
-    def __init__(self, kernel, n_sources: int):
+    def __init__(self, kernel, n_sources: int, compiled: bool | None = None):
+        if compiled and numba is None:
+            raise ImportError("the compiled convolution needs numba (pip install numba)")
         self.kernel = kernel
-        lags = kernel.tables["displacement"].shape[2]
+        self.compiled = numba is not None if compiled is None else bool(compiled)
+        names = list(kernel.tables)
+        n_phase, n_offset, lags = kernel.tables[names[0]].shape
         self.lags = lags
         self.steps = 0
-        # Row j holds the step j steps before the newest one (row 0: lag 1 now).
-        self._force = np.zeros((lags, n_sources))
-        self._position = np.zeros((lags, n_sources))
-        self._phase_index = np.zeros((lags, n_sources), dtype=int)
-        self._phase_weight = np.zeros((lags, n_sources))
-        n_phase, n_offset = kernel.phases.size, kernel.offsets.size
-        # Flattened tables with a zero row appended: offsets outside the table read it.
-        self._flat = {}
-        for name, table in kernel.tables.items():
-            padded = np.zeros((n_phase, n_offset + 1, lags + 1))
-            padded[:, :n_offset, :lags] = table
-            self._flat[name] = padded.ravel()
-        self._strides = ((n_offset + 1) * (lags + 1), lags + 1)
+        # Tables stacked, with a zero offset row and a zero lag column appended: the numpy
+        # sum reads them for offsets outside the table and lags beyond the kernel.
+        self._index = {name: t for t, name in enumerate(names)}
+        self._tables = np.zeros((len(names), n_phase, n_offset + 1, lags + 1))
+        for t, name in enumerate(names):
+            self._tables[t, :, :n_offset, :lags] = kernel.tables[name]
+        # History per source, newest first from column `_head`: every value is written at
+        # column c and c + lags, so the newest `lags` steps are always one contiguous slice.
+        self._head = 0
+        self._x = np.zeros((n_sources, 2 * lags))
+        self._f = np.zeros((n_sources, 2 * lags))
+        self._p = np.zeros((n_sources, 2 * lags), dtype=np.int64)
+        self._w = np.zeros((n_sources, 2 * lags))
+        self._sum = _sum_compiled if self.compiled else _sum_numpy
 
     def push(self, forces, positions) -> None:
         """Record the forces (N, downward) held over the coming step at `positions` (m)."""
-        self._force = np.roll(self._force, 1, axis=0)
-        self._position = np.roll(self._position, 1, axis=0)
-        self._phase_index = np.roll(self._phase_index, 1, axis=0)
-        self._phase_weight = np.roll(self._phase_weight, 1, axis=0)
         x = np.asarray(positions, float)
-        self._force[0] = forces
-        self._position[0] = x
-        self._phase_index[0], self._phase_weight[0] = self._phase(x)
+        h = self._head = (self._head - 1) % self.lags
+        p, w = self._phase(x)
+        for buffer, value in ((self._x, x), (self._f, forces), (self._p, p), (self._w, w)):
+            buffer[:, h] = value
+            buffer[:, h + self.lags] = value
         self.steps += 1
 
     def response(self, name: str, receivers, ahead: int = 0) -> np.ndarray:
@@ -69,10 +82,19 @@ class Convolution:
         `wanted` lists (table name, steps ahead) pairs."""
         x = np.atleast_1d(np.asarray(receivers, float))
         rows = min(self.steps, self.lags)
-        if rows <= 0:
-            return [np.zeros(x.size) for _ in wanted]
-        return self._sum(x, self._position[:rows], self._phase_index[:rows], self._phase_weight[:rows],
-                         self._force[:rows], wanted)
+        out = np.zeros((len(wanted), x.size))
+        if rows > 0:
+            self._call(x, self._x, self._f, self._p, self._w, self._head, rows, wanted, out)
+        return list(out)
+
+    def newest(self, name: str, receivers) -> np.ndarray:
+        """The `name` response at `receivers` at the end of the newest step to that step's
+        forces alone: what the newest push added to a free response computed before it."""
+        x = np.atleast_1d(np.asarray(receivers, float))
+        out = np.zeros((1, x.size))
+        if self.steps > 0:
+            self._call(x, self._x, self._f, self._p, self._w, self._head, 1, [(name, 0)], out)
+        return out[0]
 
     def one_step_compliance(self, receivers, sources) -> np.ndarray:
         """Rail displacement at `receivers` at the end of one step per newton held over it at
@@ -80,53 +102,101 @@ class Convolution:
         between wheels, at their places in the bay."""
         x = np.atleast_1d(np.asarray(receivers, float))
         src = np.atleast_1d(np.asarray(sources, float))
-        index, weight = self._phase(src)
+        p, w = self._phase(src)
         out = np.empty((x.size, src.size))
+        unit = np.ones((1, 1))
         for j in range(src.size):
-            force = np.zeros((1, src.size))
-            force[0, j] = 1.0
-            out[:, j] = self._sum(x, src[None, :], index[None, :], weight[None, :], force,
-                                  [("displacement", 0)])[0]
+            column = np.zeros((1, x.size))
+            self._call(x, np.full((1, 1), src[j]), unit, np.full((1, 1), p[j]), np.full((1, 1), w[j]), 0, 1,
+                       [("displacement", 0)], column)
+            out[:, j] = column[0]
         return out
+
+    def _call(self, x, hx, hf, hp, hw, head, rows, wanted, out) -> None:
+        k = self.kernel
+        which = np.array([self._index[name] for name, _ in wanted], dtype=np.int64)
+        ahead = np.array([a for _, a in wanted], dtype=np.int64)
+        if np.any(ahead < 0):
+            raise ValueError(f"steps ahead {ahead.tolist()}: must be >= 0")
+        self._sum(self._tables, which, ahead, x, hx, hf, hp, hw, head, rows,
+                  float(k.offsets[0]), k.phases.size / k.spacing, out)
 
     def _phase(self, x: np.ndarray):
         k = self.kernel
         s = np.mod(x, k.spacing) / (k.spacing / k.phases.size)
-        i = np.floor(s).astype(int)
+        i = np.floor(s).astype(np.int64)
         return i % k.phases.size, s - i
 
-    def _sum(self, x, positions, phase_index, phase_weight, forces, wanted) -> list[np.ndarray]:
-        k = self.kernel
-        rows = positions.shape[0]
-        # Only receiver-source pairs whose offsets ever fall inside the kernel's reach are
-        # summed: along a long train most wheels are too far apart to feel each other.
-        lo, hi = k.offsets[0], k.offsets[-1]
-        near = (x[:, None] - positions.max(axis=0)[None, :] <= hi) & (x[:, None] - positions.min(axis=0)[None, :] >= lo)
-        r, j = np.nonzero(near)
-        if r.size == 0:
-            return [np.zeros(x.size) for _ in wanted]
-        step = k.spacing / k.phases.size
-        s = (x[r][:, None] - positions[:, j].T - lo) / step  # (pairs, rows)
-        i = np.floor(s).astype(int)
-        w = s - i
-        n_offset = k.offsets.size
-        outside = (i < 0) | (i >= n_offset - 1)
-        i = np.where(outside, n_offset, i)
-        i1 = np.where(outside, n_offset, i + 1)
-        sp, so = self._strides
-        phase = phase_index[:, j].T
-        p0 = phase * sp
-        p1 = ((phase + 1) % k.phases.size) * sp
-        wp = phase_weight[:, j].T
-        lag = np.arange(rows)[None, :]
-        force = forces[:, j].T
-        corners = [(p0 + i * so + lag, (1 - wp) * (1 - w) * force), (p0 + i1 * so + lag, (1 - wp) * w * force),
-                   (p1 + i * so + lag, wp * (1 - w) * force), (p1 + i1 * so + lag, wp * w * force)]
-        out = []
-        for name, ahead in wanted:
-            flat = self._flat[name]
-            # Lags beyond the kernel read the zero column at index `lags`.
-            shift = np.minimum(ahead, self.lags - lag) if ahead else 0
-            per_pair = sum((flat[index + shift] * weight).sum(axis=1) for index, weight in corners)
-            out.append(np.bincount(r, weights=per_pair, minlength=x.size))
-        return out
+
+def _sum_numpy(tables, which, ahead, x, hx, hf, hp, hw, head, rows, lo, inv_step, out) -> None:
+    """out[q] += the convolution sum of table which[q], ahead[q] steps ahead, at receivers x,
+    from the newest `rows` steps of the history columns head .. head + rows."""
+    n_table, n_phase, n_offset1, lags1 = tables.shape
+    n_offset = n_offset1 - 1
+    cols = slice(head, head + rows)
+    positions = hx[:, cols]  # (sources, rows)
+    # Only receiver-source pairs whose offsets ever fall inside the kernel's reach are
+    # summed: along a long train most wheels are too far apart to feel each other.
+    hi = lo + (n_offset - 1) / inv_step
+    near = (x[:, None] - positions.max(axis=1)[None, :] <= hi) & (x[:, None] - positions.min(axis=1)[None, :] >= lo)
+    r, j = np.nonzero(near)
+    if r.size == 0:
+        return
+    s = (x[r][:, None] - positions[j] - lo) * inv_step  # (pairs, rows)
+    i = np.floor(s).astype(np.int64)
+    w = s - i
+    outside = (i < 0) | (i >= n_offset - 1)
+    i = np.where(outside, n_offset, i)
+    i1 = np.where(outside, n_offset, i + 1)
+    st, sp, so = tables.strides[0] // 8, tables.strides[1] // 8, tables.strides[2] // 8
+    flat = tables.reshape(-1)
+    phase = hp[j, cols]
+    p0 = phase * sp
+    p1 = ((phase + 1) % n_phase) * sp
+    wp = hw[j, cols]
+    lag = np.arange(rows)[None, :]
+    force = hf[j, cols]
+    corners = [(p0 + i * so + lag, (1 - wp) * (1 - w) * force), (p0 + i1 * so + lag, (1 - wp) * w * force),
+               (p1 + i * so + lag, wp * (1 - w) * force), (p1 + i1 * so + lag, wp * w * force)]
+    for q in range(which.size):
+        # Lags beyond the kernel read the zero column at index `lags`.
+        shift = np.minimum(ahead[q], lags1 - 1 - lag) + which[q] * st
+        per_pair = sum((flat[index + shift] * weight).sum(axis=1) for index, weight in corners)
+        out[q] += np.bincount(r, weights=per_pair, minlength=x.size)
+
+
+def _sum_loop(tables, which, ahead, x, hx, hf, hp, hw, head, rows, lo, inv_step, out) -> None:
+    """The same sum as :func:`_sum_numpy`, as loops for the compiler."""
+    n_phase, n_offset1, lags1 = tables.shape[1], tables.shape[2], tables.shape[3]
+    last = n_offset1 - 3  # the highest cell start, offsets[last] .. offsets[last + 1] (one row is padding)
+    for j in range(hx.shape[0]):
+        xmin, xmax = hx[j, head], hx[j, head]
+        for m in range(rows):
+            xmin = min(xmin, hx[j, head + m])
+            xmax = max(xmax, hx[j, head + m])
+        for r in range(x.size):
+            xr = (x[r] - lo) * inv_step
+            if xr - xmax * inv_step > last + 1 or xr - xmin * inv_step < 0.0:
+                continue  # this pair never comes within the kernel's reach
+            for q in range(which.size):
+                t = tables[which[q]]
+                end = min(rows, lags1 - 1 - ahead[q])  # lags beyond the kernel add nothing
+                total = 0.0
+                for m in range(end):
+                    s = xr - hx[j, head + m] * inv_step
+                    if s < 0.0 or s >= last + 1:
+                        continue
+                    i = int(s)
+                    w = s - i
+                    p0 = hp[j, head + m]
+                    p1 = p0 + 1 if p0 + 1 < n_phase else 0
+                    wp = hw[j, head + m]
+                    f = hf[j, head + m]
+                    c01 = (1.0 - wp) * w * f
+                    c11 = wp * w * f
+                    lag = m + ahead[q]
+                    total += (((1.0 - wp) * f - c01) * t[p0, i, lag] + c01 * t[p0, i + 1, lag]
+                              + (wp * f - c11) * t[p1, i, lag] + c11 * t[p1, i + 1, lag])
+                out[q, r] += total
+
+_sum_compiled = numba.njit(_sum_loop, boundscheck=False, nogil=True, fastmath={"reassoc", "contract"}) if numba is not None else None

@@ -5,10 +5,12 @@ writes their units and dependencies into the modelDescription), so the two canno
 
 Timing, as a vehicle engineer needs it: the forces set before a doStep from t to t + h
 are held over that step at the positions set with them.  After the step the outputs are
-the rail motion at t + h under each wheel, and the free displacement: the rail
-displacement at t + 2h that the forces so far will cause, before the next step's force
-adds `instantaneous_compliance` times itself.  No output depends on an input of the same
-communication point (no direct feedthrough).
+the rail motion at t + h under each wheel (at the positions set), and the free
+displacement: the rail displacement at t + 2h that the forces so far will cause, before
+the next step's force adds `instantaneous_compliance` times itself, under the place each
+wheel will have at t + 2h (extrapolated from its last three positions, exact at constant
+acceleration).  No output depends on an input of the same communication point (no
+direct feedthrough).
 """
 from dataclasses import dataclass
 
@@ -56,8 +58,8 @@ def track_variables(n_wheels: int, sensors: Sensors, compliance: float, step: fl
             variable(f"{w}.rail_velocity", "output", "m/s",
                      f"rail velocity under wheel {i}, downward positive"),
             variable(f"{w}.rail_free_displacement", "output", "m",
-                     f"rail displacement under wheel {i} one step ahead from the forces so far, "
-                     "before the next step's force"),
+                     f"rail displacement one step ahead from the forces so far, before the next step's "
+                     f"force, where wheel {i} will then be (extrapolated from its last positions)"),
         ]
     for k, x in enumerate(sensors.rail_points, 1):
         out.append(variable(f"rail[{k}].displacement", "output", "m",

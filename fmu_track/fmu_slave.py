@@ -17,6 +17,9 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
 HERE = Path(__file__).parent
+# Wheel positions (m) this close to where the free response was computed count as the
+# same: a nanometre moves the kernel interpolation by about 1e-8 of a table cell.
+SAME_POSITION = 1e-9
 
 
 def _engine(module_name: str, resources: Path):
@@ -28,6 +31,18 @@ def _engine(module_name: str, resources: Path):
         spec.loader.exec_module(module)
         sys.modules[name] = module
     return sys.modules[name]
+
+
+def _lazy_group(name: str) -> str | None:
+    """The group of outputs computed together on first read after a step, or None for the
+    outputs every step computes (what the wheel-rail coupling reads)."""
+    if name.endswith(".rail_velocity"):
+        return "velocity"
+    if name.startswith("rail["):
+        return "rail"
+    if name.startswith("sleeper["):
+        return "sleepers"
+    return None
 
 
 class _Kernel:
@@ -66,10 +81,37 @@ class TrackFmu(Fmi2Slave):
                 getter=self._getter(spec["name"]),
                 setter=None if spec["causality"] == "output" else self._setter(spec["name"]),
             ), nested=False)
+        self._get = {vr: var.getter for vr, var in self.vars.items()}
+        self._set = {vr: var.setter for vr, var in self.vars.items() if var.setter is not None}
         self.conv = self.engine.Convolution(self.kernel, self.n)
+        self._stale = set()
+        self._at = np.zeros(self.n)
+        self._past = []  # the wheels' last three positions
+        self._free, self._free_at = None, None
+
+    def get_real(self, vrs):
+        # Every variable is a Real: pythonfmu's per-variable type checks are skipped on the
+        # path the master takes every step.
+        get = self._get
+        return [get[vr]() for vr in vrs]
+
+    def set_real(self, vrs, values):
+        for vr, value in zip(vrs, values):
+            self._set[vr](value)
 
     def _getter(self, key):
-        return lambda: self.values[key]
+        group = _lazy_group(key)
+        if group is None:
+            return lambda: self.values[key]
+
+        def get_lazy():
+            # Outputs the coupling does not need are summed only when someone reads them.
+            if group in self._stale:
+                self._stale.discard(group)
+                if self._guarded(f"output {key}", self._refresh, group) is False:
+                    return math.nan
+            return self.values[key]
+        return get_lazy
 
     def _setter(self, key):
         def set_value(value):
@@ -118,30 +160,50 @@ class TrackFmu(Fmi2Slave):
             problem = f"preload_speed = {speed!r} m/s: must be a finite speed >= 0"
             self._fail(problem)
             return
+        dt = self.kernel.dt
         if np.any(force != 0):
             # The static loads have been moving at preload_speed for the whole memory: the
             # track starts in their steady state instead of ringing from a sudden load.
-            dt = self.kernel.dt
             for m in range(self.conv.lags, 0, -1):
                 self.conv.push(force, position - speed * (m - 0.5) * dt)
+        self._past = [position - 2 * speed * dt, position - speed * dt]
         self._outputs(position)
 
     def _outputs(self, position):
-        u, v, free = self.conv.responses(position, [("displacement", 0), ("velocity", 0), ("displacement", 1)])
+        # The free displacement is wanted where each wheel will be at the end of the next
+        # step: extrapolated from its last positions (exact for constant acceleration).
+        self._past = self._past[-2:] + [position]
+        x0, x1, x2 = self._past
+        ahead_at = 3 * x2 - 3 * x1 + x0
+        if self._free_at is not None and np.all(np.abs(position - self._free_at) <= SAME_POSITION):
+            # The wheels are where the last free response was computed: the displacement
+            # now is that response plus what the newest forces added.
+            u = self._free + self.conv.newest("displacement", self._free_at)
+        else:
+            u = self.conv.response("displacement", position)
+        self._free = self.conv.response("displacement", ahead_at, ahead=1)
+        self._free_at = ahead_at
         for i in range(self.n):
             w = f"wheel[{i + 1}]"
             self.values[f"{w}.rail_displacement"] = float(u[i])
-            self.values[f"{w}.rail_velocity"] = float(v[i])
-            self.values[f"{w}.rail_free_displacement"] = float(free[i])
-        if self.rail_points.size:
+            self.values[f"{w}.rail_free_displacement"] = float(self._free[i])
+        self._at = position
+        self._stale = {"velocity", "rail", "sleepers"}
+
+    def _refresh(self, group: str) -> bool:
+        if group == "velocity":
+            for i, value in enumerate(self.conv.response("velocity", self._at), 1):
+                self.values[f"wheel[{i}].rail_velocity"] = float(value)
+        elif group == "rail":
             for k, value in enumerate(self.conv.response("displacement", self.rail_points), 1):
                 self.values[f"rail[{k}].displacement"] = float(value)
-        if self.sleepers.size:
+        else:
             fields = ("displacement", "acceleration", "subgrade_force")
             tables = [("sleeper_displacement", 0), ("sleeper_acceleration", 0), ("subgrade_force", 0)]
             for field, values in zip(fields, self.conv.responses(self.sleepers, tables)):
                 for k, value in enumerate(values, 1):
                     self.values[f"sleeper[{k}].{field}"] = float(value)
+        return True
 
     def do_step(self, current_time, step_size):
         if self.failed:

@@ -58,7 +58,8 @@ def test_two_track_instances_do_not_interfere_and_match_the_library(fmus):
     conv = Convolution(track.kernel, 4)
     x = np.array([20.0, 17.151, 9.256, 6.407])
     for n in range(300):
-        pos = x + 30.0 * n * DT
+        # A jolt every 50 steps: the track then cannot reuse its free response.
+        pos = x + 30.0 * n * DT + (3e-3 if n % 50 == 7 else 0.0)
         forces = [1e5, 1e5, 9e4, 9e4]
         a.setReal([vr[f"wheel[{i}].force"] for i in range(1, 5)] + [vr[f"wheel[{i}].position"] for i in range(1, 5)],
                   forces + pos.tolist())
@@ -66,8 +67,9 @@ def test_two_track_instances_do_not_interfere_and_match_the_library(fmus):
         a.doStep(n * DT, DT)
         b.doStep(n * DT, DT)
         conv.push(forces, pos)
-    ua = a.getReal([vr[f"wheel[{i}].rail_displacement"] for i in range(1, 5)])
-    assert np.allclose(ua, conv.response("displacement", pos), rtol=1e-12, atol=0)
+        if n % 50 in (7, 8, 9, 49):
+            ua = a.getReal([vr[f"wheel[{i}].rail_displacement"] for i in range(1, 5)])
+            assert np.allclose(ua, conv.response("displacement", pos), rtol=1e-12, atol=0)
     assert b.getReal([vr["wheel[1].rail_displacement"]]) == [0.0]
     for f in (a, b):
         f.terminate()
@@ -121,13 +123,23 @@ def test_cosimulation_equals_the_library_stepped_directly(smooth_run, fmus):
     static, x = dyn.static_wheel_forces, dyn.wheel_positions()
     for m in range(conv.lags, 0, -1):
         conv.push(static, x - speed * (m - 0.5) * DT)
-    dyn.equilibrate(conv.response("displacement", x, ahead=1))
+    past = [x - 2 * speed * DT, x - speed * DT]
+
+    def free(x):
+        # The track FMU gives the free displacement where the wheel will be a step later,
+        # extrapolated quadratically from its last three positions.
+        past.append(x)
+        del past[:-3]
+        return conv.response("displacement", 3 * past[2] - 3 * past[1] + past[0], ahead=1)
+
+    rail_free = free(x)
+    dyn.equilibrate(rail_free)
     forces = [dyn.contact_force.copy()]
     for _ in range(result.scenario.steps):
-        rail_free = conv.response("displacement", x, ahead=1)
         f = dyn.step(rail_free)
         x = dyn.wheel_positions()
         conv.push(f, x)
+        rail_free = free(x)
         forces.append(dyn.contact_force.copy())
     got = result.column("vehicle", "wheel[1].contact_force")
     assert np.allclose(got, np.array(forces)[:, 0], rtol=1e-9)

@@ -286,6 +286,19 @@ def test_the_contact_solver_satisfies_hertz_and_compatibility_by_newton_and_by_t
     assert np.allclose(solutions[0][1], solutions[1][1], rtol=0, atol=1e-6)
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_the_compiled_newton_equals_the_numpy_newton(seed):
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(100 + seed)
+    basis = rng.standard_normal((4, 4))
+    coupling = 10.0 ** rng.uniform(-12, -8) * (basis @ basis.T + 0.5 * np.eye(4))
+    a = rng.uniform(-5e-5, 3e-4, 4)  # some wheels off the rail
+    start = rng.uniform(0, 2e5, 4)
+    compiled, plain = (solve_contact(a, coupling, DEFAULT_C_H, 1e5, start=start, compiled=c) for c in (True, False))
+    assert np.allclose(compiled[0], plain[0], rtol=1e-12, atol=1e-20)
+    assert np.allclose(compiled[1], plain[1], rtol=1e-12, atol=1e-9)
+
+
 def test_uncoupled_wheels_get_the_independently_bracketed_root():
     coupling = np.diag([1e-10, 3e-9, 2e-8, 1e-9])
     a = np.array([2e-4, 1e-4, -1e-5, 5e-5])

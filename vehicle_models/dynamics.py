@@ -42,6 +42,7 @@ import scipy.linalg
 from scipy.linalg.lapack import dgesv
 
 from .contact import DEFAULT_C_H, hertz_force, hertz_stiffness, static_compression
+from .contact_newton import newton
 from .vehicle import (BODY, WHEELSETS, Vehicle, VehicleError, gravity_loads, matrices,
                       static_wheel_forces, wheel_receptance)
 
@@ -110,7 +111,7 @@ class ContactNotConverged(VehicleError):
 
 
 def solve_contact(a, coupling, c_h: float = DEFAULT_C_H, force_scale: float = 1e5, start=None,
-                  newton_iterations: int | None = None):
+                  newton_iterations: int | None = None, compiled: bool | None = None):
     """Solve the contact of one step: the compressions delta (m) and forces P (N) with
 
         delta = a - coupling @ P,    P = hertz_force(delta, c_h)   (P = 0 where delta <= 0),
@@ -128,7 +129,9 @@ def solve_contact(a, coupling, c_h: float = DEFAULT_C_H, force_scale: float = 1e
     monotone Newton.  Converged when a full Newton correction moves the forces by less
     than FORCE_TOLERANCE x force_scale (N) and the compressions by less than that force
     over the Hertz stiffness at force_scale, or by the rounding level of the data if that
-    is coarser.  Raises ContactNotConverged (a VehicleError) otherwise.
+    is coarser.  Raises ContactNotConverged (a VehicleError) otherwise.  The Newton loop
+    runs compiled (vehicle_models.contact_newton) when numba is installed, unless
+    `compiled` is False.
 
     >>> d, P = solve_contact(np.array([1e-4, -1e-5]), 1e-11 * np.eye(2), 1e11)
     >>> bool(np.isclose(d[0] + 1e-11 * P[0], 1e-4, rtol=1e-14, atol=0)), float(P[1]), float(d[1])
@@ -140,17 +143,32 @@ def solve_contact(a, coupling, c_h: float = DEFAULT_C_H, force_scale: float = 1e
     base_force = FORCE_TOLERANCE * force_scale
     size_a = np.abs(a).max()
     delta = a - coupling @ np.asarray(start, dtype=float) if start is not None else a.copy()
+    iterations = NEWTON_ITERATIONS if newton_iterations is None else newton_iterations
+    if compiled and newton is None:
+        raise ImportError("the compiled contact solve needs numba (pip install numba)")
+    if newton is not None and compiled is not False:
+        converged, delta, p = newton(a, coupling, float(c_h), delta, stiffness, base_force, float(size_a),
+                                     iterations, _EPS)
+    else:
+        converged, delta, p = _newton_numpy(a, coupling, c_h, delta, stiffness, base_force, size_a, iterations)
+    if converged:
+        return delta, p
+    return _gauss_seidel(a, coupling, c_h, delta, lambda d: _tolerances(d, size_a, stiffness, base_force, c_h))
+
+
+def _tolerances(d, size_a, stiffness, base_force, c_h):
+    """(compression, force) tolerances: rounding of a and delta (and of coupling @ P =
+    a - delta) bounds what any iteration can reach."""
+    floor = 32 * _EPS * (size_a + np.abs(d).max())
+    return max(base_force / stiffness, floor), max(base_force, floor * 1.5 * c_h * math.sqrt(max(d.max(), 0.0)))
+
+
+def _newton_numpy(a, coupling, c_h, delta, stiffness, base_force, size_a, iterations):
+    """The Newton loop of solve_contact: (converged, delta, p)."""
     eye = np.eye(a.size)
-
-    def tolerances(d):
-        # Rounding of a and delta (and of coupling @ P = a - delta) bounds what any
-        # iteration can reach.
-        floor = 32 * _EPS * (size_a + np.abs(d).max())
-        return max(base_force / stiffness, floor), max(base_force, floor * 1.5 * c_h * math.sqrt(max(d.max(), 0.0)))
-
     p = _hertz(delta, c_h)
     r = delta + coupling @ p - a
-    for _ in range(NEWTON_ITERATIONS if newton_iterations is None else newton_iterations):
+    for _ in range(iterations):
         slope = 1.5 * c_h * np.sqrt(np.maximum(delta, 0.0))
         # LAPACK's dgesv directly: numpy.linalg.solve costs five times more on a 4 x 4.
         _, _, step, info = dgesv(eye + coupling * slope, r)
@@ -160,9 +178,9 @@ def solve_contact(a, coupling, c_h: float = DEFAULT_C_H, force_scale: float = 1e
         p_trial = _hertz(trial, c_h)
         # Converged when the full Newton correction itself is negligible, in compression
         # and in force (a damped step being small proves nothing).
-        tol_d, tol_p = tolerances(trial)
+        tol_d, tol_p = _tolerances(trial, size_a, stiffness, base_force, c_h)
         if np.abs(step).max() <= tol_d and np.abs(p_trial - p).max() <= tol_p:
-            return trial, p_trial
+            return True, trial, p_trial
         r_trial = trial + coupling @ p_trial - a
         # Backtracking on |R| for coupled wheels; one wheel alone never needs it.
         lam, norm = 1.0, r @ r
@@ -172,7 +190,7 @@ def solve_contact(a, coupling, c_h: float = DEFAULT_C_H, force_scale: float = 1e
             p_trial = _hertz(trial, c_h)
             r_trial = trial + coupling @ p_trial - a
         delta, p, r = trial, p_trial, r_trial
-    return _gauss_seidel(a, coupling, c_h, delta, tolerances)
+    return False, delta, p
 
 
 def _hertz(delta: np.ndarray, c_h: float) -> np.ndarray:

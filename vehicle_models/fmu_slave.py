@@ -45,6 +45,18 @@ class VehicleFmu(Fmi2Slave):
                 getter=self._getter(spec["name"]),
                 setter=None if spec["causality"] == "output" else self._setter(spec["name"]),
             ), nested=False)
+        self._get = {vr: var.getter for vr, var in self.vars.items()}
+        self._set = {vr: var.setter for vr, var in self.vars.items() if var.setter is not None}
+
+    def get_real(self, vrs):
+        # Every variable is a Real: pythonfmu's per-variable type checks are skipped on the
+        # path the master takes every step.
+        get = self._get
+        return [get[vr]() for vr in vrs]
+
+    def set_real(self, vrs, values):
+        for vr, value in zip(vrs, values):
+            self._set[vr](value)
 
     def _getter(self, key):
         return lambda: self.values[key]

@@ -1,0 +1,109 @@
+"""The Newton iteration of one step's contact solve, as loops a compiler can take.
+
+The same arithmetic as the Newton loop of :func:`vehicle_models.dynamics.solve_contact`
+(which documents the method): on the compressions, with a backtracking line search, and
+the same convergence test.  It is compiled with numba when numba is installed; the tests
+hold it equal to the numpy loop.  `newton` is None without numba, and solve_contact then
+runs its own loop.
+"""
+import math
+
+import numpy as np
+
+try:
+    import numba
+except ImportError:  # solve_contact keeps its numpy loop
+    numba = None
+
+
+def _newton(a, coupling, c_h, delta, stiffness, base_force, size_a, iterations, eps):
+    """(converged, delta, p): Newton from `delta` on delta + coupling @ P(delta) = a."""
+    n = a.size
+    p = np.empty(n)
+    r = np.empty(n)
+    _hertz(delta, c_h, p)
+    _residual(delta, p, coupling, a, r)
+    jacobian = np.empty((n, n))
+    step = np.empty(n)
+    trial = np.empty(n)
+    p_trial = np.empty(n)
+    r_trial = np.empty(n)
+    for _ in range(iterations):
+        for i in range(n):
+            for k in range(n):
+                jacobian[i, k] = coupling[i, k] * 1.5 * c_h * math.sqrt(max(delta[k], 0.0))
+            jacobian[i, i] += 1.0
+        if not _solve(jacobian, r, step):
+            break
+        for i in range(n):
+            trial[i] = delta[i] - step[i]
+        _hertz(trial, c_h, p_trial)
+        tol_d, tol_p = _tolerances(trial, size_a, stiffness, base_force, c_h, eps)
+        if np.abs(step).max() <= tol_d and np.abs(p_trial - p).max() <= tol_p:
+            return True, trial.copy(), p_trial.copy()
+        _residual(trial, p_trial, coupling, a, r_trial)
+        lam, norm = 1.0, r @ r
+        while r_trial @ r_trial > (1 - 1e-4 * lam) ** 2 * norm and lam > 1 / 64:
+            lam /= 2
+            for i in range(n):
+                trial[i] = delta[i] - lam * step[i]
+            _hertz(trial, c_h, p_trial)
+            _residual(trial, p_trial, coupling, a, r_trial)
+        delta = trial.copy()
+        p[:] = p_trial
+        r[:] = r_trial
+    return False, delta, p
+
+
+def _hertz(delta, c_h, out):
+    for i in range(delta.size):
+        out[i] = c_h * max(delta[i], 0.0) ** 1.5
+
+
+def _residual(delta, p, coupling, a, out):
+    for i in range(delta.size):
+        out[i] = delta[i] + coupling[i] @ p - a[i]
+
+
+def _tolerances(d, size_a, stiffness, base_force, c_h, eps):
+    floor = 32 * eps * (size_a + np.abs(d).max())
+    return (max(base_force / stiffness, floor),
+            max(base_force, floor * 1.5 * c_h * math.sqrt(max(d.max(), 0.0))))
+
+
+def _solve(matrix, rhs, out) -> bool:
+    """Gaussian elimination with partial pivoting on copies; False if singular or not finite."""
+    n = rhs.size
+    m = matrix.copy()
+    b = rhs.copy()
+    for c in range(n):
+        pivot = c
+        for i in range(c + 1, n):
+            if abs(m[i, c]) > abs(m[pivot, c]):
+                pivot = i
+        if m[pivot, c] == 0.0 or not math.isfinite(m[pivot, c]):
+            return False
+        if pivot != c:
+            for k in range(n):
+                m[c, k], m[pivot, k] = m[pivot, k], m[c, k]
+            b[c], b[pivot] = b[pivot], b[c]
+        for i in range(c + 1, n):
+            factor = m[i, c] / m[c, c]
+            for k in range(c, n):
+                m[i, k] -= factor * m[c, k]
+            b[i] -= factor * b[c]
+    for i in range(n - 1, -1, -1):
+        total = b[i]
+        for k in range(i + 1, n):
+            total -= m[i, k] * out[k]
+        out[i] = total / m[i, i]
+        if not math.isfinite(out[i]):
+            return False
+    return True
+
+
+if numba is not None:
+    _hertz, _residual, _tolerances, _solve = (numba.njit(f) for f in (_hertz, _residual, _tolerances, _solve))
+    newton = numba.njit(_newton)
+else:
+    newton = None
