@@ -19,6 +19,7 @@ from fmu_track import convolution, fmu_slave
 from fmu_track.fmu_interface import Sensors, track_variables
 from fmu_track.kernel import Kernel, build_kernel
 from fmu_track.site import Site
+from vehicle_models.fmu_interface import ENGINE_MODULES as VEHICLE_ENGINE
 from vehicle_models.fmu_interface import vehicle_variables
 from vehicle_models.irregularity import Irregularity
 from vehicle_models.vehicle import Vehicle
@@ -187,10 +188,11 @@ def build_vehicle_fmu(vehicle: Vehicle, out: Path, irregularity: Irregularity | 
         "description": f"{vehicle.name}: {vehicle.description}. 10-DOF vertical vehicle with Hertz wheel-rail "
                        f"contact; forces per wheel on one rail. Rail irregularity: {label}.",
         "vehicle": asdict(vehicle), "irregularity": profile, "variables": variables,
+        "engine_modules": list(VEHICLE_ENGINE),
     }
     package = Path(vehicle_models.__file__).parent
     files = {f"{model_id}_config.json": json.dumps(config).encode(),
-             f"{model_id}_engine/__init__.py": b"from . import contact, contact_newton, dynamics, irregularity, vehicle\n"}
-    for module in ("vehicle", "contact", "contact_newton", "irregularity", "dynamics"):
+             f"{model_id}_engine/__init__.py": f"from . import {', '.join(VEHICLE_ENGINE)}\n".encode()}
+    for module in VEHICLE_ENGINE:
         files[f"{model_id}_engine/{module}.py"] = (package / f"{module}.py").read_bytes()
     return package_fmu(Path(vehicle_slave.__file__), "VehicleFmu", model_id, files, variables, out)

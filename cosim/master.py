@@ -18,11 +18,15 @@ from pathlib import Path
 import numpy as np
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2True,
+                       fmi2ValueReference, fmi2Warning)
 from fmpy.logging import addLoggerProxy
 
 from .progress import progress
 from .scenario import Scenario, ScenarioError
+
+
+STATUS = {2: "discard", 3: "error", 4: "fatal", 5: "pending"}
 
 
 class RunError(RuntimeError):
@@ -140,79 +144,122 @@ def _check(scenario: Scenario, units: dict) -> None:
         units[r[0]].vr(r[1], ())
 
 
+class _Exchange:
+    """What one FMU reads and writes every step, in ctypes arrays made once: the step loop
+    calls the FMU's C functions directly, without fmpy's per-call conversions."""
+
+    def __init__(self, unit: _Unit, read_vrs: list[int], write_vrs: list[int]):
+        self.unit = unit
+        self.component = unit.slave.component
+        self._get, self._set, self._step = (getattr(unit.slave.dll, f) for f in
+                                            ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep"))
+        self._read_vr = (fmi2ValueReference * len(read_vrs))(*read_vrs)
+        self._read = (fmi2Real * len(read_vrs))()
+        self._write_vr = (fmi2ValueReference * len(write_vrs))(*write_vrs)
+        self._write = (fmi2Real * len(write_vrs))()
+        # numpy views of the buffers: a read lands in `values` with no copy.
+        self.values = np.ctypeslib.as_array(self._read) if read_vrs else np.zeros(0)
+        self.inputs = np.ctypeslib.as_array(self._write) if write_vrs else np.zeros(0)
+        self.feeds = []  # (source exchange, source indices, input indices, scales)
+
+    def _status(self, what: str, status: int) -> None:
+        if status > fmi2Warning:
+            messages = "; ".join(self.unit.log[-3:]) or "no message"
+            raise RunError(f"FMU '{self.unit.name}' failed in {what}: status {STATUS.get(status, status)} "
+                           f"({messages})")
+
+    def read(self) -> None:
+        if len(self.values):
+            self._status("getReal", self._get(self.component, self._read_vr, len(self.values), self._read))
+
+    def write(self) -> None:
+        if len(self.inputs):
+            for source, at, to, scale in self.feeds:
+                self.inputs[to] = source.values[at] * scale
+            self._status("setReal", self._set(self.component, self._write_vr, len(self.inputs), self._write))
+
+    def step(self, t: float, h: float) -> None:
+        status = self._step(self.component, t, h, fmi2True)
+        if status > fmi2Warning:
+            self._status(f"doStep at t = {t:.6g} s", status)
+
+
 def run(scenario: Scenario, show_progress: bool = True) -> RunResult:
     """Run the scenario; the FMUs are freed whatever happens."""
     log: list[str] = []
     units = _prepare(scenario, log)
+    try:
+        return _run(scenario, units, show_progress)
+    finally:
+        _free(units)
+
+
+def _run(scenario: Scenario, units: dict, show_progress: bool) -> RunResult:
     recorded = list(dict.fromkeys(scenario.record + scenario.contact_forces + scenario.rail_deflections))
     names = [f"{f}.{v}" for f, v in recorded]
-    # Per FMU: the value references it reads for connections and records, and per target
-    # FMU: which of those feed which of its inputs.
+    # Per FMU: the variables it gives for connections and records, and the inputs it takes.
     reads = {n: [] for n in units}
     for c in scenario.connections:
         reads[c.source[0]].append(c.source[1])
     for f, v in recorded:
         reads[f].append(v)
     reads = {n: list(dict.fromkeys(v)) for n, v in reads.items()}
-    read_vr = {n: [units[n].vr(v, ()) for v in vs] for n, vs in reads.items()}
-    feeds = {n: [] for n in units}
-    for c in scenario.connections:
-        feeds[c.target[0]].append((c.source[0], reads[c.source[0]].index(c.source[1]),
-                                   units[c.target[0]].vr(c.target[1], ()), c.scale))
-    record_at = [(f, reads[f].index(v)) for f, v in recorded]
-    current = {n: np.zeros(len(reads[n])) for n in units}
-
-    def read(name):
-        if read_vr[name]:
-            current[name] = np.array(units[name].call("getReal", units[name].slave.getReal, read_vr[name]))
-
-    write_vr = {n: [vr for _, _, vr, _ in f] for n, f in feeds.items()}
-
-    def write(name):
-        if feeds[name]:
-            values = [current[src][i] * scale for src, i, _, scale in feeds[name]]
-            units[name].call("setReal", units[name].slave.setReal, write_vr[name], values)
+    writes = {n: list(dict.fromkeys(c.target[1] for c in scenario.connections if c.target[0] == n)) for n in units}
+    io = {n: _Exchange(units[n], [units[n].vr(v, ()) for v in reads[n]], [units[n].vr(v, ()) for v in writes[n]])
+          for n in units}
+    for target in units:
+        for source in units:
+            links = [c for c in scenario.connections if c.target[0] == target and c.source[0] == source]
+            if links:
+                io[target].feeds.append((io[source], np.array([reads[source].index(c.source[1]) for c in links]),
+                                         np.array([writes[target].index(c.target[1]) for c in links]),
+                                         np.array([c.scale for c in links], float)))
+    record = [(io[f], np.array([k for k, (g, _) in enumerate(recorded) if g == f]),
+               np.array([reads[f].index(v) for g, v in recorded if g == f])) for f in units]
+    record = [r for r in record if r[1].size]
 
     steps = scenario.steps
     out = np.empty((steps + 1, len(recorded)))
     start = time.perf_counter()
-    try:
-        for entry in scenario.fmus:
-            u = units[entry.name]
-            u.call("setupExperiment", u.slave.setupExperiment, None, 0.0)
-            if entry.parameters:
-                vrs = [u.vr(k, ()) for k in entry.parameters]
-                u.call("setReal", u.slave.setReal, vrs, list(entry.parameters.values()))
-        for name in scenario.order:
-            units[name].started = True
-            units[name].call("enterInitializationMode", units[name].slave.enterInitializationMode)
-        for name in units:
-            read(name)
-        for name in units:
-            write(name)
-        for name in reversed(scenario.order):
-            write(name)
-            units[name].call("exitInitializationMode", units[name].slave.exitInitializationMode)
-            read(name)
-        out[0] = [current[f][i] for f, i in record_at]
-        t = 0.0
-        h = scenario.step
-        for n in progress(range(steps), f"{scenario.name}: co-simulation", show_progress):
-            if scenario.algorithm == "gauss-seidel":
-                for name in scenario.order:
-                    write(name)
-                    units[name].call(f"doStep at t = {t:.6g} s", units[name].slave.doStep, t, h)
-                    read(name)
-            else:
-                for name in scenario.order:
-                    write(name)
-                for name in scenario.order:
-                    units[name].call(f"doStep at t = {t:.6g} s", units[name].slave.doStep, t, h)
-                for name in scenario.order:
-                    read(name)
-            t = (n + 1) * h
-            out[n + 1] = [current[f][i] for f, i in record_at]
-        wall = time.perf_counter() - start
-    finally:
-        _free(units)
+    for entry in scenario.fmus:
+        u = units[entry.name]
+        u.call("setupExperiment", u.slave.setupExperiment, None, 0.0)
+        if entry.parameters:
+            vrs = [u.vr(k, ()) for k in entry.parameters]
+            u.call("setReal", u.slave.setReal, vrs, list(entry.parameters.values()))
+    for name in scenario.order:
+        units[name].started = True
+        units[name].call("enterInitializationMode", units[name].slave.enterInitializationMode)
+    for name in units:
+        io[name].read()
+    for name in units:
+        io[name].write()
+    for name in reversed(scenario.order):
+        io[name].write()
+        units[name].call("exitInitializationMode", units[name].slave.exitInitializationMode)
+        io[name].read()
+
+    def keep(row):
+        for exchange, columns, at in record:
+            row[columns] = exchange.values[at]
+
+    keep(out[0])
+    h = scenario.step
+    order = [io[name] for name in scenario.order]
+    for n in progress(range(steps), f"{scenario.name}: co-simulation", show_progress):
+        t = n * h
+        if scenario.algorithm == "gauss-seidel":
+            for unit in order:
+                unit.write()
+                unit.step(t, h)
+                unit.read()
+        else:
+            for unit in order:
+                unit.write()
+            for unit in order:
+                unit.step(t, h)
+            for unit in order:
+                unit.read()
+        keep(out[n + 1])
+    wall = time.perf_counter() - start
     return RunResult(scenario, np.arange(steps + 1) * scenario.step, names, out, wall)

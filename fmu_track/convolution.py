@@ -61,6 +61,8 @@ class Convolution:
         self._p = np.zeros((n_sources, 2 * lags), dtype=np.int64)
         self._w = np.zeros((n_sources, 2 * lags))
         self._sum = _sum_compiled if self.compiled else _sum_numpy
+        self._lo, self._inv_step = float(kernel.offsets[0]), kernel.phases.size / kernel.spacing
+        self._wanted = {}  # (table, steps ahead) lists seen, as the loops' index arrays
 
     def push(self, forces, positions) -> None:
         """Record the forces (N, downward) held over the coming step at `positions` (m)."""
@@ -113,13 +115,14 @@ class Convolution:
         return out
 
     def _call(self, x, hx, hf, hp, hw, head, rows, wanted, out) -> None:
-        k = self.kernel
-        which = np.array([self._index[name] for name, _ in wanted], dtype=np.int64)
-        ahead = np.array([a for _, a in wanted], dtype=np.int64)
-        if np.any(ahead < 0):
-            raise ValueError(f"steps ahead {ahead.tolist()}: must be >= 0")
-        self._sum(self._tables, which, ahead, x, hx, hf, hp, hw, head, rows,
-                  float(k.offsets[0]), k.phases.size / k.spacing, out)
+        key = tuple(wanted)
+        if key not in self._wanted:
+            ahead = np.array([a for _, a in wanted], dtype=np.int64)
+            if np.any(ahead < 0):
+                raise ValueError(f"steps ahead {ahead.tolist()}: must be >= 0")
+            self._wanted[key] = np.array([self._index[name] for name, _ in wanted], dtype=np.int64), ahead
+        which, ahead = self._wanted[key]
+        self._sum(self._tables, which, ahead, x, hx, hf, hp, hw, head, rows, self._lo, self._inv_step, out)
 
     def _phase(self, x: np.ndarray):
         k = self.kernel
@@ -170,33 +173,38 @@ def _sum_loop(tables, which, ahead, x, hx, hf, hp, hw, head, rows, lo, inv_step,
     n_phase, n_offset1, lags1 = tables.shape[1], tables.shape[2], tables.shape[3]
     last = n_offset1 - 3  # the highest cell start, offsets[last] .. offsets[last + 1] (one row is padding)
     for j in range(hx.shape[0]):
-        xmin, xmax = hx[j, head], hx[j, head]
-        for m in range(rows):
-            xmin = min(xmin, hx[j, head + m])
-            xmax = max(xmax, hx[j, head + m])
+        # One source's history as contiguous 1-D views: the compiler then streams them.
+        X, F = hx[j, head:head + rows], hf[j, head:head + rows]
+        P, W = hp[j, head:head + rows], hw[j, head:head + rows]
+        xmin, xmax = X.min(), X.max()
         for r in range(x.size):
             xr = (x[r] - lo) * inv_step
             if xr - xmax * inv_step > last + 1 or xr - xmin * inv_step < 0.0:
                 continue  # this pair never comes within the kernel's reach
             for q in range(which.size):
                 t = tables[which[q]]
-                end = min(rows, lags1 - 1 - ahead[q])  # lags beyond the kernel add nothing
+                a = ahead[q]
                 total = 0.0
-                for m in range(end):
-                    s = xr - hx[j, head + m] * inv_step
+                for m in range(min(rows, lags1 - 1 - a)):  # lags beyond the kernel add nothing
+                    s = xr - X[m] * inv_step
                     if s < 0.0 or s >= last + 1:
                         continue
                     i = int(s)
                     w = s - i
-                    p0 = hp[j, head + m]
+                    p0 = P[m]
                     p1 = p0 + 1 if p0 + 1 < n_phase else 0
-                    wp = hw[j, head + m]
-                    f = hf[j, head + m]
+                    wp, f = W[m], F[m]
                     c01 = (1.0 - wp) * w * f
                     c11 = wp * w * f
-                    lag = m + ahead[q]
+                    lag = m + a
                     total += (((1.0 - wp) * f - c01) * t[p0, i, lag] + c01 * t[p0, i + 1, lag]
                               + (wp * f - c11) * t[p1, i, lag] + c11 * t[p1, i + 1, lag])
                 out[q, r] += total
 
-_sum_compiled = numba.njit(_sum_loop, boundscheck=False, nogil=True, fastmath={"reassoc", "contract"}) if numba is not None else None
+
+# Reassociation lets the compiler keep the sums in registers.  The compiled loop is cached
+# on disk for the installed package only: a copy extracted to a fresh folder would only
+# litter the cache.
+_sum_compiled = None if numba is None else numba.njit(
+    _sum_loop, boundscheck=False, nogil=True, fastmath={"reassoc", "contract"},
+    cache=__name__ == "fmu_track.convolution")

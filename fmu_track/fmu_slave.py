@@ -9,6 +9,7 @@ and the variable list.  It holds no physics.  Every instance keeps its own state
 import importlib.util
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -20,13 +21,23 @@ HERE = Path(__file__).parent
 # Wheel positions (m) this close to where the free response was computed count as the
 # same: a nanometre moves the kernel interpolation by about 1e-8 of a table cell.
 SAME_POSITION = 1e-9
+WHEEL_VARIABLE = re.compile(r"^wheel\[(\d+)\]\.(\w+)$")
 
 
 def _engine(module_name: str, resources: Path):
-    """The convolution module shipped with this FMU, imported under a unique name."""
+    """The convolution module shipped with this FMU: the installed fmu_track.convolution
+    when it is byte for byte the same (its compiled loop is then cached across runs,
+    where a copy in a fresh folder compiles again), else the copy, under a unique name."""
+    path = resources / f"{module_name}_convolution.py"
+    try:
+        from fmu_track import convolution
+        if Path(convolution.__file__).read_bytes() == path.read_bytes():
+            return convolution
+    except (ImportError, OSError):
+        pass
     name = f"{module_name}_convolution"
     if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, resources / f"{module_name}_convolution.py")
+        spec = importlib.util.spec_from_file_location(name, path)
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
         sys.modules[name] = module
@@ -71,9 +82,17 @@ class TrackFmu(Fmi2Slave):
         self.rail_points = np.array(config["rail_points"], float)
         self.sleepers = np.array(config["sleepers"], int) * self.kernel.spacing
         self.values = {}
+        # Per-wheel variables live in arrays, one per field, so a step reads and writes
+        # them whole.
+        self.wheel = {}
         self.failed = False
         for spec in config["variables"]:
-            self.values[spec["name"]] = spec["start"] if spec["start"] is not None else 0.0
+            start = spec["start"] if spec["start"] is not None else 0.0
+            wheel = WHEEL_VARIABLE.match(spec["name"])
+            if wheel:
+                self.wheel.setdefault(wheel[2], np.zeros(self.n))[int(wheel[1]) - 1] = start
+            else:
+                self.values[spec["name"]] = start
             self.register_variable(Real(
                 spec["name"], causality=getattr(Fmi2Causality, spec["causality"]),
                 variability=getattr(Fmi2Variability, spec["variability"]),
@@ -100,9 +119,18 @@ class TrackFmu(Fmi2Slave):
             self._set[vr](value)
 
     def _getter(self, key):
+        wheel = WHEEL_VARIABLE.match(key)
+        if wheel:
+            values, i = self.wheel[wheel[2]], int(wheel[1]) - 1
+
+            def read():
+                return float(values[i])
+        else:
+            def read():
+                return self.values[key]
         group = _lazy_group(key)
         if group is None:
-            return lambda: self.values[key]
+            return read
 
         def get_lazy():
             # Outputs the coupling does not need are summed only when someone reads them.
@@ -110,16 +138,21 @@ class TrackFmu(Fmi2Slave):
                 self._stale.discard(group)
                 if self._guarded(f"output {key}", self._refresh, group) is False:
                     return math.nan
-            return self.values[key]
+            return read()
         return get_lazy
 
     def _setter(self, key):
+        wheel = WHEEL_VARIABLE.match(key)
+        if wheel:
+            values, i = self.wheel[wheel[2]], int(wheel[1]) - 1
+
+            def set_wheel(value):
+                values[i] = value
+            return set_wheel
+
         def set_value(value):
             self.values[key] = value
         return set_value
-
-    def _wheel(self, field: str) -> np.ndarray:
-        return np.array([self.values[f"wheel[{i}].{field}"] for i in range(1, self.n + 1)], float)
 
     def _guarded(self, what: str, f, *args):
         """Run f; an exception is logged and the FMU stops, never reaching the host."""
@@ -136,12 +169,16 @@ class TrackFmu(Fmi2Slave):
         return False
 
     def _check(self, force, position) -> str | None:
-        for i in range(self.n):
-            if not math.isfinite(force[i]):
-                return f"wheel[{i + 1}].force = {force[i]!r}: must be a finite number of newtons"
-            if not self.config["track_start"] <= position[i] <= self.config["track_end"]:
-                return (f"wheel[{i + 1}].position = {position[i]!r} m: outside the modelled track "
-                        f"[{self.config['track_start']:g}, {self.config['track_end']:g}] m")
+        start, end = self.config["track_start"], self.config["track_end"]
+        bad_force = ~np.isfinite(force)
+        outside = ~((position >= start) & (position <= end))
+        if bad_force.any():
+            i = int(np.argmax(bad_force))
+            return f"wheel[{i + 1}].force = {force[i]!r}: must be a finite number of newtons"
+        if outside.any():
+            i = int(np.argmax(outside))
+            return (f"wheel[{i + 1}].position = {position[i]!r} m: outside the modelled track "
+                    f"[{start:g}, {end:g}] m")
         return None
 
     def exit_initialization_mode(self):
@@ -150,8 +187,8 @@ class TrackFmu(Fmi2Slave):
     def _exit_initialization_mode(self):
         if self.failed:
             return
-        force, position = self._wheel("preload_force"), self._wheel("position")
-        problem = self._check(force, position) or self._check(self._wheel("force"), position)
+        force, position = self.wheel["preload_force"].copy(), self.wheel["position"].copy()
+        problem = self._check(force, position) or self._check(self.wheel["force"], position)
         if problem:
             self._fail(problem)
             return
@@ -183,17 +220,14 @@ class TrackFmu(Fmi2Slave):
             u = self.conv.response("displacement", position)
         self._free = self.conv.response("displacement", ahead_at, ahead=1)
         self._free_at = ahead_at
-        for i in range(self.n):
-            w = f"wheel[{i + 1}]"
-            self.values[f"{w}.rail_displacement"] = float(u[i])
-            self.values[f"{w}.rail_free_displacement"] = float(self._free[i])
+        self.wheel["rail_displacement"][:] = u
+        self.wheel["rail_free_displacement"][:] = self._free
         self._at = position
         self._stale = {"velocity", "rail", "sleepers"}
 
     def _refresh(self, group: str) -> bool:
         if group == "velocity":
-            for i, value in enumerate(self.conv.response("velocity", self._at), 1):
-                self.values[f"wheel[{i}].rail_velocity"] = float(value)
+            self.wheel["rail_velocity"][:] = self.conv.response("velocity", self._at)
         elif group == "rail":
             for k, value in enumerate(self.conv.response("displacement", self.rail_points), 1):
                 self.values[f"rail[{k}].displacement"] = float(value)
@@ -212,7 +246,7 @@ class TrackFmu(Fmi2Slave):
         if not (step_size > 0 and abs(step_size - dt) <= 1e-9 * dt):
             return self._fail(f"communication step {step_size!r} s: this track FMU was built for steps of "
                               f"exactly {dt!r} s (its kernels hold the force over one step)")
-        force, position = self._wheel("force"), self._wheel("position")
+        force, position = self.wheel["force"].copy(), self.wheel["position"].copy()
         problem = self._check(force, position)
         if problem:
             return self._fail(f"t = {current_time:.6g} s: {problem}")

@@ -19,15 +19,16 @@ except ImportError:  # solve_contact keeps its numpy loop
 def _newton(a, coupling, c_h, delta, stiffness, base_force, size_a, iterations, eps):
     """(converged, delta, p): Newton from `delta` on delta + coupling @ P(delta) = a."""
     n = a.size
+    delta = delta.copy()
     p = np.empty(n)
     r = np.empty(n)
-    _hertz(delta, c_h, p)
-    _residual(delta, p, coupling, a, r)
     jacobian = np.empty((n, n))
     step = np.empty(n)
     trial = np.empty(n)
     p_trial = np.empty(n)
     r_trial = np.empty(n)
+    _hertz(delta, c_h, p)
+    _residual(delta, p, coupling, a, r)
     for _ in range(iterations):
         for i in range(n):
             for k in range(n):
@@ -38,20 +39,29 @@ def _newton(a, coupling, c_h, delta, stiffness, base_force, size_a, iterations, 
         for i in range(n):
             trial[i] = delta[i] - step[i]
         _hertz(trial, c_h, p_trial)
-        tol_d, tol_p = _tolerances(trial, size_a, stiffness, base_force, c_h, eps)
-        if np.abs(step).max() <= tol_d and np.abs(p_trial - p).max() <= tol_p:
-            return True, trial.copy(), p_trial.copy()
+        # The tolerances of solve_contact: rounding of a and delta bounds what any
+        # iteration can reach.
+        size_d, top, move_d, move_p = 0.0, 0.0, 0.0, 0.0
+        for i in range(n):
+            size_d = max(size_d, abs(trial[i]))
+            top = max(top, trial[i])
+            move_d = max(move_d, abs(step[i]))
+            move_p = max(move_p, abs(p_trial[i] - p[i]))
+        floor = 32 * eps * (size_a + size_d)
+        tol_d = max(base_force / stiffness, floor)
+        tol_p = max(base_force, floor * 1.5 * c_h * math.sqrt(top))
+        if move_d <= tol_d and move_p <= tol_p:
+            return True, trial, p_trial
         _residual(trial, p_trial, coupling, a, r_trial)
-        lam, norm = 1.0, r @ r
-        while r_trial @ r_trial > (1 - 1e-4 * lam) ** 2 * norm and lam > 1 / 64:
+        lam, norm = 1.0, _dot(r, r)
+        while _dot(r_trial, r_trial) > (1 - 1e-4 * lam) ** 2 * norm and lam > 1 / 64:
             lam /= 2
             for i in range(n):
                 trial[i] = delta[i] - lam * step[i]
             _hertz(trial, c_h, p_trial)
             _residual(trial, p_trial, coupling, a, r_trial)
-        delta = trial.copy()
-        p[:] = p_trial
-        r[:] = r_trial
+        for i in range(n):
+            delta[i], p[i], r[i] = trial[i], p_trial[i], r_trial[i]
     return False, delta, p
 
 
@@ -62,13 +72,17 @@ def _hertz(delta, c_h, out):
 
 def _residual(delta, p, coupling, a, out):
     for i in range(delta.size):
-        out[i] = delta[i] + coupling[i] @ p - a[i]
+        total = delta[i] - a[i]
+        for k in range(delta.size):
+            total += coupling[i, k] * p[k]
+        out[i] = total
 
 
-def _tolerances(d, size_a, stiffness, base_force, c_h, eps):
-    floor = 32 * eps * (size_a + np.abs(d).max())
-    return (max(base_force / stiffness, floor),
-            max(base_force, floor * 1.5 * c_h * math.sqrt(max(d.max(), 0.0))))
+def _dot(x, y):
+    total = 0.0
+    for i in range(x.size):
+        total += x[i] * y[i]
+    return total
 
 
 def _solve(matrix, rhs, out) -> bool:
@@ -103,7 +117,10 @@ def _solve(matrix, rhs, out) -> bool:
 
 
 if numba is not None:
-    _hertz, _residual, _tolerances, _solve = (numba.njit(f) for f in (_hertz, _residual, _tolerances, _solve))
-    newton = numba.njit(_newton)
+    # Cached on disk for the installed package only: a copy extracted to a fresh folder
+    # would only litter the cache.
+    _cache = __name__ == "vehicle_models.contact_newton"
+    _hertz, _residual, _dot, _solve = (numba.njit(f, cache=_cache) for f in (_hertz, _residual, _dot, _solve))
+    newton = numba.njit(_newton, cache=_cache)
 else:
     newton = None

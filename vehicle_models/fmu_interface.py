@@ -9,6 +9,9 @@ of the same communication point.  Forces are per wheel on the modelled rail: hal
 wheelset's load (both rails carry the same).
 """
 
+# The modules of vehicle_models the vehicle FMU carries as its engine.
+ENGINE_MODULES = ("vehicle", "contact", "contact_newton", "irregularity", "dynamics")
+
 
 def variable(name, causality, unit, description, variability="continuous", start=None):
     return {"name": name, "causality": causality, "variability": variability, "unit": unit,

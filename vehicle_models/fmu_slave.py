@@ -8,6 +8,7 @@ rail irregularity.  It holds no physics.  Every instance keeps its own state.
 import importlib
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,24 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
 HERE = Path(__file__).parent
+WHEEL_VARIABLE = re.compile(r"^wheel\[(\d+)\]\.(\w+)$")
+
+
+def _engine(name: str, resources: Path, modules):
+    """The vehicle library this FMU was built with: the installed vehicle_models when its
+    modules are byte for byte the ones shipped (its compiled loops are then cached across
+    runs, where a copy in a fresh folder compiles again), else the shipped copy."""
+    shipped = resources / f"{name}_engine"
+    try:
+        import vehicle_models
+        installed = Path(vehicle_models.__file__).parent
+        if all((installed / f"{m}.py").read_bytes() == (shipped / f"{m}.py").read_bytes() for m in modules):
+            for m in modules:
+                importlib.import_module(f"vehicle_models.{m}")
+            return vehicle_models
+    except (ImportError, OSError):
+        pass
+    return importlib.import_module(f"{name}_engine")
 
 
 class VehicleFmu(Fmi2Slave):
@@ -26,7 +45,7 @@ class VehicleFmu(Fmi2Slave):
         config = json.loads((resources / f"{name}_config.json").read_text())
         self.description = config["description"]
         self.author = "trackfmu"
-        self.lib = importlib.import_module(f"{name}_engine")
+        self.lib = _engine(name, resources, config["engine_modules"])
         self.vehicle = self.lib.vehicle.Vehicle(**config["vehicle"])
         profile = config.get("irregularity")
         self.profile = None
@@ -36,8 +55,16 @@ class VehicleFmu(Fmi2Slave):
         self.start_rail = np.zeros(4)
         self.failed = False
         self.values = {}
+        # Per-wheel variables live in arrays, one per field, so a step reads and writes
+        # them whole.
+        self.wheel = {}
         for spec in config["variables"]:
-            self.values[spec["name"]] = spec["start"] if spec["start"] is not None else 0.0
+            start = spec["start"] if spec["start"] is not None else 0.0
+            wheel = WHEEL_VARIABLE.match(spec["name"])
+            if wheel:
+                self.wheel.setdefault(wheel[2], np.zeros(4))[int(wheel[1]) - 1] = start
+            else:
+                self.values[spec["name"]] = start
             self.register_variable(Real(
                 spec["name"], causality=getattr(Fmi2Causality, spec["causality"]),
                 variability=getattr(Fmi2Variability, spec["variability"]),
@@ -59,9 +86,21 @@ class VehicleFmu(Fmi2Slave):
             self._set[vr](value)
 
     def _getter(self, key):
+        wheel = WHEEL_VARIABLE.match(key)
+        if wheel:
+            values, i = self.wheel[wheel[2]], int(wheel[1]) - 1
+            return lambda: float(values[i])
         return lambda: self.values[key]
 
     def _setter(self, key):
+        wheel = WHEEL_VARIABLE.match(key)
+        if wheel:
+            values, i = self.wheel[wheel[2]], int(wheel[1]) - 1
+
+            def set_wheel(value):
+                values[i] = value
+            return set_wheel
+
         def set_value(value):
             self.values[key] = value
         return set_value
@@ -123,22 +162,17 @@ class VehicleFmu(Fmi2Slave):
         # The step is not known before the first doStep; 1e-4 s until then.
         self.dynamics = self._dynamics(1e-4)
         static = self.dynamics.static_wheel_forces
-        v = self.values
-        for i in range(4):
-            v[f"wheel[{i + 1}].static_force"] = float(static[i])
-            v[f"wheel[{i + 1}].force"] = float(static[i])
-            v[f"wheel[{i + 1}].contact_force"] = float(static[i])
+        for field in ("static_force", "force", "contact_force"):
+            self.wheel[field][:] = static
         self._positions()
 
     def _positions(self):
         x = self.dynamics.wheel_positions()
-        r = self._roughness(x)
-        for i in range(4):
-            self.values[f"wheel[{i + 1}].position"] = float(x[i])
-            self.values[f"wheel[{i + 1}].irregularity"] = float(r[i])
+        self.wheel["position"][:] = x
+        self.wheel["irregularity"][:] = self._roughness(x)
 
     def _rail(self) -> np.ndarray:
-        return np.array([self.values[f"wheel[{i}].rail_free_displacement"] for i in range(1, 5)], float)
+        return self.wheel["rail_free_displacement"].copy()
 
     def exit_initialization_mode(self):
         self._guarded("exit initialization mode", self._exit_initialization_mode)
@@ -169,11 +203,9 @@ class VehicleFmu(Fmi2Slave):
         v["car_body.pitch_acceleration"] = float(qdd[1])
         v["bogie[1].acceleration"] = float(qdd[2])
         v["bogie[2].acceleration"] = float(qdd[4])
-        for i in range(4):
-            w = f"wheel[{i + 1}]"
-            v[f"{w}.force"] = float(force[i])
-            v[f"{w}.contact_force"] = float(d.contact_force[i])
-            v[f"{w}.displacement"] = float(q[6 + i])
+        self.wheel["force"][:] = force
+        self.wheel["contact_force"][:] = d.contact_force
+        self.wheel["displacement"][:] = q[6:]
         self._positions()
 
     def do_step(self, current_time, step_size):
