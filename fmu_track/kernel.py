@@ -20,7 +20,10 @@ default, half for each cut; `tail_fraction` is what is left), and the remainder 
 the static value is put back over the last tenth of the kept samples, so the cut kernel
 still sums to G(0).  The response at lag 0 is zero (causality); the band-limited
 transform leaves a trace there and before it, which is measured and reported as
-`acausal_fraction`.
+`acausal_fraction` and dropped.  A model with hysteretic (rate-independent) damping, as
+soils are usually given, is not causal either: its response starts before the load by a
+small precursor.  The kernels keep the response after the load; a precursor above
+ACAUSAL_TOLERANCE of the energy is refused.
 """
 from dataclasses import dataclass
 
@@ -35,6 +38,9 @@ TAIL_TOLERANCE = 1e-5
 MAX_WINDOW = 2**16
 # The raw tables must fit in memory beside everything else.
 MAX_BYTES = 4e9
+# Energy before the load (negative times) a kernel may drop: the hysteretic soil damping
+# of the 2.5D Kingston sections leaves about 2e-4.
+ACAUSAL_TOLERANCE = 1e-3
 # Frequencies solved at once; bounds the memory of the banded solves.
 FREQUENCY_CHUNK = 1024
 
@@ -132,8 +138,8 @@ def _window(track: Track, dt: float, fold: int, tail_tolerance: float) -> int:
         for x in (0.0, d / 2):
             g = greens(track, [x], [x], omega)[:, 0, 0]
             energy = energy + _samples(g, omega, dt, fold, n, 1.0) ** 2
-        lags = _lags(energy, tail_tolerance / 2)
-        if 0 < lags <= n // 2:
+        lags = _lags(energy[:n // 2], tail_tolerance / 2)
+        if 0 < lags <= n // 2 - n // 8:
             return n
         if n >= MAX_WINDOW:
             raise ValueError(
@@ -193,18 +199,23 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = 20.0, 
                 raw[name][p] = _samples(rows, omega, dt, fold, n, factors[name])
             static[p] = rows[:, 0].real
         energy = (raw["displacement"] ** 2).sum(axis=(0, 1))
-        # Half the tolerance goes to the time cut, half to the offset cut.
-        lags = _lags(energy, tail_tolerance / 2)
-        # The transform is periodic: the kept lags must sit in the first half of the
-        # window so that what wraps around from beyond it stays negligible.
-        if 0 < lags <= n // 2:
+        # Half the tolerance goes to the time cut, half to the offset cut.  The transform
+        # is periodic: the response after the load is judged on the first half of the
+        # window, and the kept lags must end an eighth before its middle, so that what
+        # wraps around from beyond it stays negligible.
+        lags = _lags(energy[:n // 2], tail_tolerance / 2)
+        if 0 < lags <= n // 2 - n // 8:
             break
         if n >= MAX_WINDOW:
             raise ValueError(f"the track's impulse response does not decay within {n * dt:.2f} s")
         n *= 2
     total = energy.sum()
-    tail = energy[lags + 1:].sum() / total
+    tail = energy[lags + 1:n // 2].sum() / total
     acausal = (energy[0] + energy[n - n // 8:].sum()) / total
+    if acausal > ACAUSAL_TOLERANCE:
+        raise ValueError(
+            f"{acausal:.2g} of the kernel's energy comes before the load (the limit is {ACAUSAL_TOLERANCE:g}): "
+            "the track model is not causal enough for the time domain (hysteretic damping too large?)")
     tables = {name: raw[name][:, :, 1:lags + 1] for name in names}
     # Offsets beyond which less than the tolerance of the energy lies are dropped.
     by_offset = (tables["displacement"] ** 2).sum(axis=(0, 2))

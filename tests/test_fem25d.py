@@ -114,6 +114,37 @@ def test_local_level_is_the_single_footprint_compliance():
     assert abs(sub.point_compliance([3.0])[0] * 4 * a**3 - 1) < 1e-3
 
 
+class _HystereticTable:
+    """A footprint compliance with hysteretic loss: 1 / ((a^2 + xi^2)^2 (1 + 0.1 i) - omega^2 / 1e4)."""
+
+    omega_max = 2 * np.pi * 20.0
+    band = 2 * np.pi * 26.0
+
+    def __call__(self, xi, omega):
+        xi, omega = np.broadcast_arrays(np.asarray(xi, float), np.asarray(omega, float))
+        return 1 / ((1.5**2 + xi**2) ** 2 * (1 + 0.1j) - omega**2 / 1e4)
+
+
+def test_local_impedance_is_real_at_rest_and_a_dashpot_above_the_mesh():
+    from fmu_track.fem25d.subgrade import LOW_FREQUENCY
+
+    sub = _subgrade_with(_HystereticTable())
+    exact = 1 / sub.point_compliance(2 * np.pi * np.array([0.0, 5.0, 12.0, 20.0]))
+    k = sub.impedance(2 * np.pi * np.array([0.0, 5.0, 12.0, 20.0]))
+    assert k[0].imag == 0.0 and k[0].real == pytest.approx(exact[0].real, rel=1e-9)
+    # In the band the loss is the section's, but for the fade below LOW_FREQUENCY.
+    fade = 5.0 / np.hypot(5.0, LOW_FREQUENCY)
+    assert k[1] == pytest.approx(exact[1].real + 1j * exact[1].imag * fade, rel=1e-6)
+    assert np.allclose(k[2:], exact[2:].real + 1j * exact[2:].imag * (12.0, 20.0) / np.hypot((12.0, 20.0), LOW_FREQUENCY),
+                       rtol=1e-6)
+    # Above the table's margin: the spring and dashpot of 20 Hz (read from the tabulated
+    # compliance, which interpolates to about 1e-6).
+    w = 2 * np.pi * np.array([30.0, 300.0])
+    spring, dashpot = exact[3].real, exact[3].imag / (2 * np.pi * 20.0)
+    assert np.allclose(sub.impedance(w), spring + 1j * w * dashpot * w / np.hypot(w, 2 * np.pi * LOW_FREQUENCY), rtol=1e-5)
+    assert np.allclose(sub.impedance(-w), sub.impedance(w).conj())
+
+
 def rayleigh_speed(cs: float, nu: float) -> float:
     """Root of the exact Rayleigh equation (2 - x)^2 = 4 sqrt(1 - x) sqrt(1 - k x),
     x = (c / c_s)^2, k = (c_s / c_p)^2."""

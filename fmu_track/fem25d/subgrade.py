@@ -30,6 +30,8 @@ from .table import ComplianceTable, build_table, wavenumber_grid
 CACHE_VERSION = 1
 # Bloch harmonics of the coupled level on each side; the terms fall off as k^-3.
 HARMONICS = 12
+# Hz: below this the hysteretic loss of the local impedance fades out (causality).
+LOW_FREQUENCY = 0.5
 # Wavenumbers (rad/m) for the footprint impedance integral of the local level.
 _POINT_XI = np.geomspace(1e-3, 2e3, 700)
 
@@ -87,14 +89,33 @@ class Fem25dSubgrade:
         omega = np.asarray(omega, float)
         if self.coupled and xi is not None:
             return 1 / self.bloch_compliance(omega, xi)
-        return 1 / self._local_compliance(omega)
+        return self._local_impedance(omega)
 
-    def _local_compliance(self, omega: np.ndarray) -> np.ndarray:
-        # Smooth in omega: tabulate once, interpolate.
-        grid, values = self._local_table
+    def _local_impedance(self, omega: np.ndarray) -> np.ndarray:
+        """The local impedance made causal, so that it has an impulse response (the
+        time-domain kernels are built on it):
+
+        - the material damping of the section is hysteretic (rate-independent), whose
+          loss does not vanish at omega = 0; below LOW_FREQUENCY it is faded out as
+          omega / sqrt(omega^2 + omega_c^2), which leaves the impedance smooth through 0;
+        - above the highest frequency the mesh resolves the section is not known; there
+          the ground is the spring and dashpot that match it at that frequency (a
+          footprint radiates like a dashpot at high frequency), blended in smoothly
+          over the table's margin.
+        """
         w = np.abs(omega)
-        c = np.interp(w, grid, values.real) + 1j * np.interp(w, grid, values.imag)
-        return np.where(omega < 0, c.conj(), c)
+        grid, values = self._local_table
+        top, band = self.table.omega_max, self.table.band
+        table = 1 / (np.interp(np.minimum(w, band), grid, values.real)
+                     + 1j * np.interp(np.minimum(w, band), grid, values.imag))
+        edge = 1 / (np.interp(top, grid, values.real) + 1j * np.interp(top, grid, values.imag))
+        dashpot = edge.real + 1j * w * edge.imag / top
+        s = np.clip((w - top) / (band - top), 0.0, 1.0)
+        blend = s * s * (3 - 2 * s)  # smoothstep: value and slope continuous at both ends
+        k = (1 - blend) * table + blend * dashpot
+        omega_c = 2 * np.pi * LOW_FREQUENCY
+        k = k.real + 1j * k.imag * w / np.sqrt(w * w + omega_c * omega_c)
+        return np.where(omega < 0, k.conj(), k)
 
     @cached_property
     def _local_table(self):
