@@ -7,6 +7,9 @@
 2. The whole Acela set (2 power cars, 6 coaches: 32 wheels) on one track FMU, eight
    vehicle FMUs, for a shorter time: wall time per step and real-time factor.
 3. A profile of run 1 (the top functions by own time).
+4. Run 1 on the soft ground of kingston-site1-fem25d (2.5D section, local level), for
+   --soil-duration s; its kernels are built once (about 200 s) and then read from
+   build/cache.
 Figures go to docs/benchmarks.md by hand, with the machine and the date.
 """
 import argparse
@@ -62,6 +65,7 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("--duration", type=float, default=2.0)
     p.add_argument("--acela-duration", type=float, default=0.05)
+    p.add_argument("--soil-duration", type=float, default=0.5)
     args = p.parse_args()
     site = load_site("kingston-site1")
     with tempfile.TemporaryDirectory() as tmp:
@@ -98,6 +102,16 @@ def main():
         print(f"2. Acela set, 8 vehicle FMUs, 32 wheels on one track FMU, {s['steps']} steps: wall "
               f"{s['wall_s']:.1f} s, {1e3 * s['wall_s'] / s['steps']:.1f} ms per step, real-time factor "
               f"{s['real_time_factor']:.1f}")
+
+        start = time.perf_counter()
+        soil = build_track_fmu(load_site("kingston-site1-fem25d"), 4, tmp / "soil4.fmu")
+        print(f"4. soft ground: track FMU of kingston-site1-fem25d (kernels {soil.kernel.lags} lags x "
+              f"{soil.kernel.offsets.size} offsets) in {time.perf_counter() - start:.1f} s")
+        text = vehicle_on_track("soil4", soil.path, power, tmp / "soil", SPEED, 20.0, args.soil_duration)
+        result = run(load_scenario(write_scenario(tmp / "soil4.toml", text)), show_progress=False)
+        s = result.summary()
+        print(f"   {s['steps']} steps: wall {s['wall_s']:.1f} s, {1e6 * s['wall_s'] / s['steps']:.0f} us per step, "
+              f"real-time factor {s['real_time_factor']:.2f}")
 
 
 if __name__ == "__main__":

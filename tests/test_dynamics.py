@@ -268,6 +268,30 @@ def test_a_deep_dip_throws_the_wheels_off_and_the_solver_recovers(loco, complian
     assert change == pytest.approx(n * dt * weight - 2 * dt * held.sum(), abs=1e-9 * n * dt * weight)
 
 
+def test_the_compiled_step_equals_the_numpy_step_through_loss_of_contact(loco):
+    pytest.importorskip("numba")
+    depth, length, start = 1e-3, 0.1, 10.0
+
+    def dip(x):
+        s = (x - start) / length
+        return np.where((s > 0) & (s < 1), depth / 2 * (1 - np.cos(2 * np.pi * s)), 0.0)
+
+    compliance = 1e-9 * (np.eye(4) + 0.1 * np.ones((4, 4)))  # coupled wheels
+    x0 = start - loco.wheelset_offsets()[0] - 0.5
+    runs = [VehicleDynamics(loco, 1e-4, Motion(x0, 50.0, 2.0), irregularity=dip, compliance=compliance,
+                            compiled=c) for c in (True, False)]
+    rail = 1e-5 * np.sin(np.arange(4))
+    airborne = 0
+    for k in range(3000):
+        held = [dyn.step(rail + 2e-6 * np.sin(0.01 * k)) for dyn in runs]
+        assert np.allclose(held[0], held[1], rtol=1e-9, atol=1e-6)
+        airborne += int((runs[1].contact_force == 0).sum())
+    for a, b in ((runs[0].q, runs[1].q), (runs[0].qd, runs[1].qd), (runs[0].qdd, runs[1].qdd),
+                 (runs[0].rail_displacement, runs[1].rail_displacement)):
+        assert np.allclose(a, b, rtol=1e-8, atol=1e-12 * np.abs(b).max())
+    assert airborne > 10  # the run went through loss of contact
+
+
 # --- the contact solver ----------------------------------------------------------------------
 
 @pytest.mark.parametrize("seed", range(5))

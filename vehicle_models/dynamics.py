@@ -42,7 +42,7 @@ import scipy.linalg
 from scipy.linalg.lapack import dgesv
 
 from .contact import DEFAULT_C_H, hertz_force, hertz_stiffness, static_compression
-from .contact_newton import newton
+from .compiled import advance, newton
 from .vehicle import (BODY, WHEELSETS, Vehicle, VehicleError, gravity_loads, matrices,
                       static_wheel_forces, wheel_receptance)
 
@@ -130,7 +130,7 @@ def solve_contact(a, coupling, c_h: float = DEFAULT_C_H, force_scale: float = 1e
     than FORCE_TOLERANCE x force_scale (N) and the compressions by less than that force
     over the Hertz stiffness at force_scale, or by the rounding level of the data if that
     is coarser.  Raises ContactNotConverged (a VehicleError) otherwise.  The Newton loop
-    runs compiled (vehicle_models.contact_newton) when numba is installed, unless
+    runs compiled (vehicle_models.compiled) when numba is installed, unless
     `compiled` is False.
 
     >>> d, P = solve_contact(np.array([1e-4, -1e-5]), 1e-11 * np.eye(2), 1e11)
@@ -278,7 +278,7 @@ class VehicleDynamics:
     smooth rail), an object with ``.at(x)`` (an Irregularity) or a callable r(x), given the
     four wheel positions as an array and returning r in m, positive downward; compliance:
     the track's instantaneous compliance, a scalar or 4 x 4 (m/N, see the module); t0 (s):
-    the start time.
+    the start time; compiled: False runs the numpy step even where numba is installed.
 
     It starts in static equilibrium on a rigid rail; :meth:`equilibrate` puts it in
     equilibrium on a deflected one, :meth:`set_state` anywhere else.  Each :meth:`step`
@@ -293,7 +293,7 @@ class VehicleDynamics:
     """
 
     def __init__(self, vehicle: Vehicle, dt: float, motion: Motion, c_h: float = DEFAULT_C_H,
-                 irregularity=None, compliance=0.0, t0: float = 0.0):
+                 irregularity=None, compliance=0.0, t0: float = 0.0, compiled: bool = True):
         if not isinstance(vehicle, Vehicle):
             raise VehicleError(f"vehicle = {vehicle!r}: must be a vehicle_models.vehicle.Vehicle")
         if not isinstance(motion, Motion):
@@ -305,6 +305,9 @@ class VehicleDynamics:
         if isinstance(t0, bool) or not isinstance(t0, (int, float)) or not math.isfinite(t0):
             raise VehicleError(f"t0 = {t0!r}: must be a finite time (s)")
         self.vehicle, self.motion = vehicle, motion
+        # The compiled step (vehicle_models.compiled) when numba is installed; False runs
+        # the numpy step, the reference the tests hold it to.
+        self.compiled = bool(compiled)
         self.dt, self.c_h, self.t0 = float(dt), float(c_h), float(t0)
         motion.speed_at(self.t0)
         self._r = _irregularity_function(irregularity)
@@ -506,12 +509,24 @@ class VehicleDynamics:
         t_next = self.t0 + (self._steps + 1) * self.dt
         r_next = self._irregularity(self.wheel_positions(t_next))
         h = self.dt
+        if advance is not None and self.compiled:
+            scale = self._force_scale
+            stiffness = 1.5 * self.c_h ** (2 / 3) * scale ** (1 / 3)
+            converged, q, qd, qdd, p, delta, u, held = advance(
+                self._q, self._qd, self._qdd, self._p, free, r_next, self._predict, self._predict_gravity,
+                self._flex, self._compliance_matrix, self._coupling, h, self.c_h, stiffness,
+                FORCE_TOLERANCE * scale, NEWTON_ITERATIONS, _EPS)
+            if converged:  # else the numpy step below, with its fallback
+                self._q, self._qd, self._qdd, self._p, self._delta, self._u = q, qd, qdd, p, delta, u
+                self._steps += 1
+                return held
         increment = self._predict_gravity + self._predict @ np.concatenate([self._q, self._qd, self._qdd])
         # The compression at t_{n+1} if P^{n+1} were zero; the coupling takes it from there.
         a = (self._q[WHEELSETS] + increment[WHEELSETS] - free
              - self._compliance_matrix @ self._p / 2 - r_next)
         try:
-            delta, p = solve_contact(a, self._coupling, self.c_h, self._force_scale, start=self._p)
+            delta, p = solve_contact(a, self._coupling, self.c_h, self._force_scale, start=self._p,
+                                     compiled=self.compiled and newton is not None)
         except ContactNotConverged as exc:
             raise ContactNotConverged(f"step from t = {self.time:.9g} s to {t_next:.9g} s: {exc}") from None
         increment -= self._flex @ p

@@ -10,7 +10,7 @@ wheelset's load (both rails carry the same).
 """
 
 # The modules of vehicle_models the vehicle FMU carries as its engine.
-ENGINE_MODULES = ("vehicle", "contact", "contact_newton", "irregularity", "dynamics")
+ENGINE_MODULES = ("vehicle", "contact", "compiled", "irregularity", "dynamics")
 
 
 def variable(name, causality, unit, description, variability="continuous", start=None):

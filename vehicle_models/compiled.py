@@ -1,10 +1,11 @@
-"""The Newton iteration of one step's contact solve, as loops a compiler can take.
+"""The vehicle's step, as loops a compiler can take: the Newton iteration of the contact
+solve and the whole Newmark step around it.
 
-The same arithmetic as the Newton loop of :func:`vehicle_models.dynamics.solve_contact`
-(which documents the method): on the compressions, with a backtracking line search, and
-the same convergence test.  It is compiled with numba when numba is installed; the tests
-hold it equal to the numpy loop.  `newton` is None without numba, and solve_contact then
-runs its own loop.
+The same arithmetic as :func:`vehicle_models.dynamics.solve_contact` (which documents
+the method: Newton on the compressions, a backtracking line search, the same convergence
+test) and :meth:`vehicle_models.dynamics.VehicleDynamics.step`.  Compiled with numba when
+numba is installed; the tests hold it equal to the numpy code.  Without numba `newton`
+and `advance` are None and the numpy code runs.
 """
 import math
 
@@ -116,11 +117,52 @@ def _solve(matrix, rhs, out) -> bool:
     return True
 
 
+def _advance(q, qd, qdd, p0, free, r_next, predict, predict_gravity, flex, compliance, coupling, h, c_h,
+             stiffness, base_force, iterations, eps):
+    """One Newmark step with the contact: (converged, q, qd, qdd, P, delta, u, held force)."""
+    n, w = q.size, p0.size
+    increment = predict_gravity.copy()
+    for i in range(n):
+        total = 0.0
+        for k in range(n):
+            total += predict[i, k] * q[k] + predict[i, n + k] * qd[k] + predict[i, 2 * n + k] * qdd[k]
+        increment[i] += total
+    a = np.empty(w)
+    start = np.empty(w)
+    size_a = 0.0
+    for i in range(w):
+        total = 0.0
+        for k in range(w):
+            total += compliance[i, k] * p0[k]
+        a[i] = q[n - w + i] + increment[n - w + i] - free[i] - total / 2 - r_next[i]
+        size_a = max(size_a, abs(a[i]))
+    for i in range(w):
+        total = 0.0
+        for k in range(w):
+            total += coupling[i, k] * p0[k]
+        start[i] = a[i] - total
+    converged, delta, p = _newton(a, coupling, c_h, start, stiffness, base_force, size_a, iterations, eps)
+    held = (p0 + p) / 2
+    for i in range(n):
+        total = 0.0
+        for k in range(w):
+            total += flex[i, k] * p[k]
+        increment[i] -= total
+    qdd_new = 4 / h ** 2 * increment - 4 / h * qd - qdd
+    qd_new = 2 / h * increment - qd
+    u = free.copy()
+    for i in range(w):
+        for k in range(w):
+            u[i] += compliance[i, k] * held[k]
+    return converged, q + increment, qd_new, qdd_new, p, delta, u, held
+
+
 if numba is not None:
     # Cached on disk for the installed package only: a copy extracted to a fresh folder
     # would only litter the cache.
-    _cache = __name__ == "vehicle_models.contact_newton"
+    _cache = __name__ == "vehicle_models.compiled"
     _hertz, _residual, _dot, _solve = (numba.njit(f, cache=_cache) for f in (_hertz, _residual, _dot, _solve))
-    newton = numba.njit(_newton, cache=_cache)
+    newton = _newton = numba.njit(_newton, cache=_cache)
+    advance = numba.njit(_advance, cache=_cache)
 else:
-    newton = None
+    newton = advance = None
