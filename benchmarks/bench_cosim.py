@@ -7,13 +7,14 @@
 2. The whole Acela set (2 power cars, 6 coaches: 32 wheels) on one track FMU, eight
    vehicle FMUs, for a shorter time: wall time per step and real-time factor.
 3. A profile of run 1 (the top functions by own time).
-4. Run 1 on the soft ground of kingston-site1-fem25d (2.5D section, local level), for
+4. Run 1 on the soft ground of kingston-site1-fem25d (2.5D section, at the local level), for
    --soil-duration s; its kernels are built once (about 200 s) and then read from
    build/cache.
 Figures go to docs/benchmarks.md by hand, with the machine and the date.
 """
 import argparse
 import cProfile
+import dataclasses
 import io
 import pstats
 import sys
@@ -61,6 +62,12 @@ def acela_scenario(folder: Path, track: Path, power: Path, coach: Path, duration
     return "\n\n".join(lines) + "\n"
 
 
+def local_level(site):
+    """The site with its 2.5D subgrade at the local level, the one the kernels take."""
+    support = dataclasses.replace(site.support, subgrade=dataclasses.replace(site.support.subgrade, coupled=False))
+    return dataclasses.replace(site, support=support)
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--duration", type=float, default=2.0)
@@ -84,10 +91,11 @@ def main():
         s = result.summary()
         print(f"1. one vehicle, 4 wheels, {s['steps']} steps of 1e-4 s: wall {s['wall_s']:.1f} s, "
               f"real-time factor {s['real_time_factor']:.2f} (profiled run)")
-        result = run(scenario, show_progress=False)
-        s = result.summary()
-        print(f"   unprofiled: wall {s['wall_s']:.1f} s, real-time factor {s['real_time_factor']:.2f}, "
-              f"{1e6 * s['wall_s'] / s['steps']:.0f} us per step")
+        # The machine is a shared virtual one: three unprofiled runs show the spread.
+        for _ in range(3):
+            s = run(scenario, show_progress=False).summary()
+            print(f"   unprofiled: wall {s['wall_s']:.1f} s, real-time factor {s['real_time_factor']:.2f}, "
+                  f"{1e6 * s['wall_s'] / s['steps']:.0f} us per step")
         out = io.StringIO()
         pstats.Stats(profile, stream=out).sort_stats("tottime").print_stats(12)
         print("3. profile of run 1, top functions by own time:")
@@ -104,9 +112,9 @@ def main():
               f"{s['real_time_factor']:.1f}")
 
         start = time.perf_counter()
-        soil = build_track_fmu(load_site("kingston-site1-fem25d"), 4, tmp / "soil4.fmu")
-        print(f"4. soft ground: track FMU of kingston-site1-fem25d (kernels {soil.kernel.lags} lags x "
-              f"{soil.kernel.offsets.size} offsets) in {time.perf_counter() - start:.1f} s")
+        soil = build_track_fmu(local_level(load_site("kingston-site1-fem25d")), 4, tmp / "soil4.fmu")
+        print(f"4. soft ground: track FMU of kingston-site1-fem25d at the local level (kernels {soil.kernel.lags} "
+              f"lags x {soil.kernel.offsets.size} offsets) in {time.perf_counter() - start:.1f} s")
         text = vehicle_on_track("soil4", soil.path, power, tmp / "soil", SPEED, 20.0, args.soil_duration)
         result = run(load_scenario(write_scenario(tmp / "soil4.toml", text)), show_progress=False)
         s = result.summary()

@@ -9,9 +9,12 @@ from .studies import write_atomically
 def vehicle_on_track(name: str, track_fmu: Path, vehicle_fmu: Path, output: Path, speed: float, x0: float,
                      duration: float, step: float = 1e-4, algorithm: str = "gauss-seidel",
                      record_extra: tuple[str, ...] = ()) -> str:
-    """Scenario text for our 10-DOF vehicle FMU on our track FMU (4 wheels), the vehicle
-    stepping first: its forces of a step reach the track in the same step, and it solves
-    the contact with the track's instantaneous compliance (DESIGN section 4)."""
+    """Scenario text for our 10-DOF vehicle FMU on our track FMU (4 wheels).  Gauss-Seidel,
+    the vehicle stepping first: its forces of a step reach the track in the same step, and
+    it solves the contact with the track's instantaneous compliance (DESIGN section 4).
+    Jacobi: both FMUs are told that every force reaches the track one step late
+    (`input_delay`), and the vehicle also takes the track's two-step compliance."""
+    jacobi = algorithm == "jacobi"
     lines = [
         f'name = "{name}"',
         f'description = "10-DOF vehicle at {speed:g} m/s coupled to the track FMU"',
@@ -24,17 +27,20 @@ def vehicle_on_track(name: str, track_fmu: Path, vehicle_fmu: Path, output: Path
         f'path = "{Path(track_fmu).resolve()}"',
         "[fmu.track.parameters]",
         f"preload_speed = {speed!r}",
+    ] + (["input_delay = 1.0"] if jacobi else []) + [
         "",
         "[fmu.vehicle]",
         f'path = "{Path(vehicle_fmu).resolve()}"',
         "[fmu.vehicle.parameters]",
         f"speed = {speed!r}",
         f"x0 = {x0!r}",
+    ] + (["input_delay = 1.0"] if jacobi else []) + [
         "",
         "[[connection]]",
         'from = "track.instantaneous_compliance"',
         'to = "vehicle.track_compliance"',
-    ]
+    ] + (["", "[[connection]]", 'from = "track.two_step_compliance"', 'to = "vehicle.track_compliance_2"']
+         if jacobi else [])
     for i in range(1, 5):
         w = f"wheel[{i}]"
         for src, dst in ((f"vehicle.{w}.force", f"track.{w}.force"),

@@ -153,15 +153,12 @@ def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sens
     start = time.perf_counter()
     kernel, _ = track_kernel(site, step, supports=bool(sensors.sleepers))
     seconds = time.perf_counter() - start
-    variables = track_variables(wheels, sensors, kernel.instantaneous_compliance, step, track_start, track_end)
+    variables = track_variables(wheels, sensors, kernel.instantaneous_compliance, step, track_start, track_end,
+                                kernel.compliance_at_lag(2))
     model_id = "Track_" + _digest(site.name, repr(site.track()), step, wheels, sensors, track_start, track_end)
-    # The kernels come from the fixed-frame Green's function, where the supports stand on
-    # the ground one by one: the 2.5D soil's coupling between supports is not in them.
-    level = (" Subgrade at the local level (each support on its own ground) in the time domain."
-             if getattr(site.track().support.subgrade, "coupled", False) else "")
     config = {
         "description": f"Track and subgrade of {site.name}: {site.description}. One rail, {wheels} wheels, "
-                       f"kernels for a {step:g} s step (memory {kernel.memory:.3f} s).{level}",
+                       f"kernels for a {step:g} s step (memory {kernel.memory:.3f} s).",
         "wheels": wheels, "rail_points": list(sensors.rail_points), "sleepers": list(sensors.sleepers),
         "track_start": track_start, "track_end": track_end, "variables": variables,
     }

@@ -64,6 +64,12 @@ class Convolution:
         self._lo, self._inv_step = float(kernel.offsets[0]), kernel.phases.size / kernel.spacing
         self._wanted = {}  # (table, steps ahead) lists seen, as the loops' index arrays
 
+    def clear(self) -> None:
+        """Forget every force recorded."""
+        self.steps = 0
+        for buffer in (self._x, self._f, self._p, self._w):
+            buffer[:] = 0
+
     def push(self, forces, positions) -> None:
         """Record the forces (N, downward) held over the coming step at `positions` (m)."""
         x = np.asarray(positions, float)

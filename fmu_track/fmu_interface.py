@@ -10,7 +10,8 @@ displacement: the rail displacement at t + 2h that the forces so far will cause,
 the next step's force adds `instantaneous_compliance` times itself, under the place each
 wheel will have at t + 2h (extrapolated from its last three positions, exact at constant
 acceleration).  No output depends on an input of the same communication point (no
-direct feedthrough).
+direct feedthrough).  Under a Jacobi master (`input_delay = 1`) every force arrives one
+step late; see the parameter's description.
 """
 from dataclasses import dataclass
 
@@ -29,7 +30,7 @@ def variable(name, causality, unit, description, variability="continuous", start
 
 
 def track_variables(n_wheels: int, sensors: Sensors, compliance: float, step: float,
-                    track_start: float, track_end: float) -> list[dict]:
+                    track_start: float, track_end: float, compliance_2: float = 0.0) -> list[dict]:
     """Every variable of a track FMU with `n_wheels` wheels and these sensors."""
     out = [
         variable("step_size", "output", "s", "communication step the kernels were built for; "
@@ -38,6 +39,15 @@ def track_variables(n_wheels: int, sensors: Sensors, compliance: float, step: fl
                  "rail displacement at the end of a step per newton held over that step under "
                  "the same wheel: hand it to the vehicle to solve the contact implicitly",
                  "constant", compliance),
+        variable("two_step_compliance", "output", "m/N",
+                 "rail displacement one step later still, per newton held over one step, under the "
+                 "same wheel (what a vehicle under a Jacobi master adds for its previous force)",
+                 "constant", compliance_2),
+        variable("input_delay", "parameter", "1",
+                 "0 under a Gauss-Seidel master (the vehicle steps first); 1 under a Jacobi master, "
+                 "where the forces set before a step are those of the step before: they are held "
+                 "over that earlier step, the rail outputs are at the start of the step and the free "
+                 "displacement leaves out the last two forces", "fixed", 0.0),
         variable("track_start", "output", "m", "first position of the modelled track", "constant", track_start),
         variable("track_end", "output", "m", "last position of the modelled track", "constant", track_end),
         variable("preload_speed", "parameter", "m/s",

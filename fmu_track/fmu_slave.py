@@ -107,8 +107,13 @@ class TrackFmu(Fmi2Slave):
         self._at = np.zeros(self.n)
         self._past = []  # the wheels' last three positions
         self._free, self._free_at = None, None
+        self._initialising = self._settled = False
+        self.delay = 0  # steps the force inputs arrive late: 1 under a Jacobi master
+        self._lead = 0  # steps from the newest force to the time of the rail outputs
 
     def get_real(self, vrs):
+        if self._initialising and not self._settled:
+            self._settle(final=False)
         # Every variable is a Real: pythonfmu's per-variable type checks are skipped on the
         # path the master takes every step.
         get = self._get
@@ -117,6 +122,24 @@ class TrackFmu(Fmi2Slave):
     def set_real(self, vrs, values):
         for vr, value in zip(vrs, values):
             self._set[vr](value)
+        if self._initialising:
+            self._settled = False
+
+    def enter_initialization_mode(self):
+        self._initialising, self._settled = True, False
+
+    def exit_initialization_mode(self):
+        self._initialising = False
+        self._settle(final=True)
+
+    def _settle(self, final: bool):
+        """The state and outputs of the start from the parameters and inputs set so far.  A
+        master may read the outputs during initialisation (libcosim does) while it is still
+        setting values, so a problem found then is reported only when initialisation ends."""
+        self._settled = True
+        problem = self._guarded("initialization", self._initial_state)
+        if problem and final:
+            self._fail(problem)
 
     def _getter(self, key):
         wheel = WHEEL_VARIABLE.match(key)
@@ -181,36 +204,47 @@ class TrackFmu(Fmi2Slave):
                     f"[{start:g}, {end:g}] m")
         return None
 
-    def exit_initialization_mode(self):
-        self._guarded("exit initialization mode", self._exit_initialization_mode)
-
-    def _exit_initialization_mode(self):
+    def _initial_state(self) -> str | None:
+        """Preload the track and set the outputs of the start; returns the problem if the
+        values set so far do not allow it."""
         if self.failed:
-            return
+            return None
         force, position = self.wheel["preload_force"].copy(), self.wheel["position"].copy()
         problem = self._check(force, position) or self._check(self.wheel["force"], position)
         if problem:
-            self._fail(problem)
-            return
+            return problem
         speed = self.values["preload_speed"]
         if not (math.isfinite(speed) and speed >= 0):
-            problem = f"preload_speed = {speed!r} m/s: must be a finite speed >= 0"
-            self._fail(problem)
-            return
+            return f"preload_speed = {speed!r} m/s: must be a finite speed >= 0"
+        delay = self.values["input_delay"]
+        if delay not in (0.0, 1.0):
+            return (f"input_delay = {delay!r}: must be 0 (Gauss-Seidel master, the vehicle first) "
+                    "or 1 (Jacobi master: every force arrives one step late)")
+        self.delay = int(delay)
+        self.conv.clear()
+        self._free, self._free_at = None, None
         dt = self.kernel.dt
         if np.any(force != 0):
             # The static loads have been moving at preload_speed for the whole memory: the
             # track starts in their steady state instead of ringing from a sudden load.
+            # Under a Jacobi master the first step brings the force of the step before t = 0.
             for m in range(self.conv.lags, 0, -1):
-                self.conv.push(force, position - speed * (m - 0.5) * dt)
+                self.conv.push(force, position - speed * (m - 0.5 + self.delay) * dt)
         self._past = [position - 2 * speed * dt, position - speed * dt]
-        self._outputs(position)
+        self._outputs(position, start=True)
+        return None
 
-    def _outputs(self, position):
+    def _outputs(self, position, start: bool = False):
         # The free displacement is wanted where each wheel will be at the end of the next
         # step: extrapolated from its last positions (exact for constant acceleration).
-        self._past = self._past[-2:] + [position]
-        x0, x1, x2 = self._past
+        x0, x1, x2 = self._past[-2:] + [position]
+        if self.delay:
+            # Under a Jacobi master the first step brings the positions of t = 0 again.
+            if not start:
+                self._past = [x0, x1, x2]
+            self._delayed_outputs(position, start, x0, x1, x2)
+            return
+        self._past = [x0, x1, x2]
         ahead_at = 3 * x2 - 3 * x1 + x0
         if self._free_at is not None and np.all(np.abs(position - self._free_at) <= SAME_POSITION):
             # The wheels are where the last free response was computed: the displacement
@@ -225,15 +259,30 @@ class TrackFmu(Fmi2Slave):
         self._at = position
         self._stale = {"velocity", "rail", "sleepers"}
 
+    def _delayed_outputs(self, position, start, x0, x1, x2):
+        """Under a Jacobi master the newest force ends where the step begins (at t = 0, a
+        step before it): the rail outputs are those of the step's start, and the free
+        displacement is that at the end of the vehicle's next step, where the wheel will
+        then be, without the two forces still to come."""
+        self._lead = 1 if start else 0
+        ahead_at = 3 * x2 - 3 * x1 + x0 if start else 6 * x2 - 8 * x1 + 3 * x0
+        u = self.conv.response("displacement", position, self._lead)
+        free = self.conv.response("displacement", ahead_at, ahead=2)
+        self.wheel["rail_displacement"][:] = u
+        self.wheel["rail_free_displacement"][:] = free
+        self._at = position
+        self._stale = {"velocity", "rail", "sleepers"}
+
     def _refresh(self, group: str) -> bool:
+        lead = self._lead
         if group == "velocity":
-            self.wheel["rail_velocity"][:] = self.conv.response("velocity", self._at)
+            self.wheel["rail_velocity"][:] = self.conv.response("velocity", self._at, lead)
         elif group == "rail":
-            for k, value in enumerate(self.conv.response("displacement", self.rail_points), 1):
+            for k, value in enumerate(self.conv.response("displacement", self.rail_points, lead), 1):
                 self.values[f"rail[{k}].displacement"] = float(value)
         else:
             fields = ("displacement", "acceleration", "subgrade_force")
-            tables = [("sleeper_displacement", 0), ("sleeper_acceleration", 0), ("subgrade_force", 0)]
+            tables = [("sleeper_displacement", lead), ("sleeper_acceleration", lead), ("subgrade_force", lead)]
             for field, values in zip(fields, self.conv.responses(self.sleepers, tables)):
                 for k, value in enumerate(values, 1):
                     self.values[f"sleeper[{k}].{field}"] = float(value)

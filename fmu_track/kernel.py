@@ -85,8 +85,13 @@ class Kernel:
     def instantaneous_compliance(self) -> float:
         """Displacement (m/N) at the end of a step of a unit force held over that step at
         the same point, averaged over the bay: the track's answer within one step."""
+        return self.compliance_at_lag(1)
+
+    def compliance_at_lag(self, m: int) -> float:
+        """Displacement (m/N) m steps after a unit force held over one step began, at the
+        same point, averaged over the bay."""
         i = int(np.argmin(np.abs(self.offsets)))
-        return float(self.tables["displacement"][:, i, 0].mean())
+        return float(self.tables["displacement"][:, i, m - 1].mean())
 
     def save(self, path) -> None:
         arrays = {f"table_{name}": table for name, table in self.tables.items()}
@@ -166,6 +171,14 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = 20.0, 
             "convolution kernels need a periodic track; this site overrides supports "
             f"{sorted(track.overrides)}"
         )
+    if getattr(track.support.subgrade, "coupled", False):
+        # The kernels come from the fixed-frame Green's function, where each support stands
+        # on its own ground; the soil's coupling between supports is not in it yet.
+        raise ValueError(
+            "this site's 2.5D subgrade is at the coupled level (supports interact through the soil), which "
+            "the time-domain kernels cannot carry yet: they stand each support on its own ground. Use a copy "
+            "of the site with level = \"local\" in [subgrade], knowing that at Kingston site 1 the local "
+            "level gives about 1.4 mm at 193 km/h where the coupled level gives 2.5 mm (docs/validation.md)")
     if not (dt > 0 and np.isfinite(dt)):
         raise ValueError(f"the step must be a positive number of seconds, got {dt!r}")
     d = track.spacing

@@ -95,6 +95,23 @@ def test_bad_inputs_are_refused_with_discard(fmus, case):
     f.freeInstance()
 
 
+def test_a_bad_input_delay_is_logged_and_every_step_refused(fmus):
+    _, track, _ = fmus
+    md = read_model_description(str(track.path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(track.path)),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="delay")
+    f.instantiate()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.setReal([vr["input_delay"]], [0.5])
+    f.exitInitializationMode()
+    with pytest.raises(Exception, match="discard"):
+        f.doStep(0.0, DT)
+    f.terminate()
+    f.freeInstance()
+
+
 @pytest.fixture(scope="module")
 def smooth_run(fmus):
     folder, track, vehicle = fmus
@@ -133,7 +150,8 @@ def test_cosimulation_equals_the_library_stepped_directly(smooth_run, fmus):
         return conv.response("displacement", 3 * past[2] - 3 * past[1] + past[0], ahead=1)
 
     rail_free = free(x)
-    dyn.equilibrate(rail_free)
+    # The vehicle FMU settles on the rail under its static loads: free plus compliance times them.
+    dyn.equilibrate(rail_free + track.kernel.instantaneous_compliance * static)
     forces = [dyn.contact_force.copy()]
     for _ in range(result.scenario.steps):
         f = dyn.step(rail_free)

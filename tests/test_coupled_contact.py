@@ -47,7 +47,8 @@ def contact_force_amplitudes(track, kernel, vehicle, f, settle=1.0, window=1.0):
     x = dyn.wheel_positions()
     for _ in range(kernel.tables["displacement"].shape[2]):
         conv.push(dyn.static_wheel_forces, x)
-    dyn.equilibrate(conv.response("displacement", x, ahead=1))
+    # At rest under the static loads: the free displacement plus their response within a step.
+    dyn.equilibrate(conv.response("displacement", x, ahead=1) + kernel.instantaneous_compliance * dyn.static_wheel_forces)
     steps = int(round((settle + window) / DT))
     p = np.empty((steps, 4))
     for n in range(steps):

@@ -43,7 +43,9 @@ def monolithic_peak(dt: float) -> float:
     x = dyn.wheel_positions()
     for m in range(conv.lags, 0, -1):
         conv.push(dyn.static_wheel_forces, x - SPEED * (m - 0.5) * dt)
-    dyn.equilibrate(conv.response("displacement", x, ahead=1))
+    # At rest on the rail as it is under the static loads: the free displacement and the
+    # response within one step to the loads themselves.
+    dyn.equilibrate(conv.response("displacement", x, ahead=1) + conv.one_step_compliance(x, x) @ dyn.static_wheel_forces)
     peak = 0.0
     for _ in range(int(round(DURATION / dt))):
         # The full one-step compliance between the wheels, at their places in the bay.
@@ -62,11 +64,14 @@ def test_cosimulation_agrees_with_the_monolithic_reference(tmp_path):
     reference = monolithic_peak(2.5e-5)
     site = load_site("kingston-site1")
     vehicle_fmu = build_vehicle_fmu(load_vehicle("acela-power-car"), tmp_path / "vehicle.fmu", dipped_weld())
-    for step, tolerance in ((1e-4, 0.01), (2e-4, 0.01), (4e-4, 0.01), (8e-4, 0.05)):
+    cases = [(1e-4, 0.01, "gauss-seidel"), (2e-4, 0.01, "gauss-seidel"), (4e-4, 0.01, "gauss-seidel"),
+             (8e-4, 0.05, "gauss-seidel"), (1e-4, 0.01, "jacobi"), (2e-4, 0.01, "jacobi")]
+    for step, tolerance, algorithm in cases:
         track = build_track_fmu(site, 4, tmp_path / f"track-{step:g}.fmu", step)
-        text = vehicle_on_track(f"weld-{step:g}", track.path, vehicle_fmu, tmp_path / "out", SPEED, X0, DURATION, step)
+        text = vehicle_on_track(f"weld-{step:g}", track.path, vehicle_fmu, tmp_path / "out", SPEED, X0, DURATION, step,
+                                algorithm)
         result = run(load_scenario(write_scenario(tmp_path / f"weld-{step:g}.toml", text)), show_progress=False)
         peak = max(result.column("vehicle", f"wheel[{i}].contact_force").max() for i in range(1, 5))
         static = result.column("vehicle", "wheel[1].contact_force")[0]
         assert peak > 1.2 * static  # the weld does excite the wheel
-        assert abs(peak / reference - 1) < tolerance, (step, peak, reference)
+        assert abs(peak / reference - 1) < tolerance, (step, algorithm, peak, reference)

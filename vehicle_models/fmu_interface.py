@@ -6,7 +6,9 @@ displacement the track will have at t + h from its earlier forces (the track FMU
 compliance (parameter `track_compliance`) and, after the step, gives the force to hold on
 the rail over that step and the wheel positions at t + h.  No output depends on an input
 of the same communication point.  Forces are per wheel on the modelled rail: half the
-wheelset's load (both rails carry the same).
+wheelset's load (both rails carry the same).  Under a Jacobi master (`input_delay = 1`,
+with the track FMU's `input_delay = 1`) the free displacement comes without the vehicle's
+last force, and the vehicle adds `track_compliance_2` times it.
 """
 
 # The modules of vehicle_models the vehicle FMU carries as its engine.
@@ -26,6 +28,13 @@ def vehicle_variables(vehicle_name: str, irregularity: str) -> list[dict]:
         variable("track_compliance", "parameter", "m/N",
                  "the track's instantaneous compliance (rail displacement at the end of a step per "
                  "newton held over it); 0 for a rigid rail", "fixed", 0.0),
+        variable("track_compliance_2", "parameter", "m/N",
+                 "under a Jacobi master: the track's two-step compliance (its output "
+                 "two_step_compliance), the displacement a force still adds one step after its own", "fixed", 0.0),
+        variable("input_delay", "parameter", "1",
+                 "0 under a Gauss-Seidel master (the vehicle steps first); 1 under a Jacobi master, "
+                 "where the track takes each force one step late and its free displacement leaves out "
+                 "this vehicle's last force, which the vehicle then adds", "fixed", 0.0),
         variable("contact_coefficient", "parameter", "N/m1.5",
                  "Hertz coefficient C_H of each wheel-rail contact, F = C_H delta^1.5", "fixed", 9.4e10),
         variable("irregularity_scale", "parameter", "1",

@@ -54,6 +54,7 @@ class VehicleFmu(Fmi2Slave):
         self.dynamics = None
         self.start_rail = np.zeros(4)
         self.failed = False
+        self._initialising = self._settled = False
         self.values = {}
         # Per-wheel variables live in arrays, one per field, so a step reads and writes
         # them whole.
@@ -76,6 +77,8 @@ class VehicleFmu(Fmi2Slave):
         self._set = {vr: var.setter for vr, var in self.vars.items() if var.setter is not None}
 
     def get_real(self, vrs):
+        if self._initialising and not self._settled:
+            self._guarded("initialization", self._settle, False)
         # Every variable is a Real: pythonfmu's per-variable type checks are skipped on the
         # path the master takes every step.
         get = self._get
@@ -84,6 +87,8 @@ class VehicleFmu(Fmi2Slave):
     def set_real(self, vrs, values):
         for vr, value in zip(vrs, values):
             self._set[vr](value)
+        if self._initialising:
+            self._settled = False
 
     def _getter(self, key):
         wheel = WHEEL_VARIABLE.match(key)
@@ -130,10 +135,13 @@ class VehicleFmu(Fmi2Slave):
 
     def _parameters_problem(self) -> str | None:
         v = self.values
-        for key in ("x0", "speed", "acceleration", "track_compliance", "contact_coefficient",
+        for key in ("x0", "speed", "acceleration", "track_compliance", "track_compliance_2", "contact_coefficient",
                     "irregularity_scale", "roughness_amplitude", "roughness_wavelength"):
             if not math.isfinite(v[key]):
                 return f"{key} = {v[key]!r}: must be a finite number"
+        if v["input_delay"] not in (0.0, 1.0):
+            return (f"input_delay = {v['input_delay']!r}: must be 0 (Gauss-Seidel master, the vehicle first) "
+                    "or 1 (Jacobi master: the track takes every force one step late)")
         if v["speed"] < 0:
             return f"speed = {v['speed']!r} m/s: must be >= 0"
         if v["track_compliance"] < 0:
@@ -152,12 +160,17 @@ class VehicleFmu(Fmi2Slave):
                                             compliance=v["track_compliance"], t0=t0)
 
     def enter_initialization_mode(self):
-        self._guarded("enter initialization mode", self._enter_initialization_mode)
+        self._initialising, self._settled = True, False
 
-    def _enter_initialization_mode(self):
+    def _settle(self, final: bool):
+        """The outputs of the start from the parameters set so far.  A master may read them
+        during initialisation (libcosim does) while it is still setting values, so a
+        problem found then is reported only when initialisation ends."""
+        self._settled = True
         problem = self._parameters_problem()
         if problem:
-            self._fail(problem)
+            if final:
+                self._fail(problem)
             return
         # The step is not known before the first doStep; 1e-4 s until then.
         self.dynamics = self._dynamics(1e-4)
@@ -175,9 +188,11 @@ class VehicleFmu(Fmi2Slave):
         return self.wheel["rail_free_displacement"].copy()
 
     def exit_initialization_mode(self):
+        self._initialising = False
         self._guarded("exit initialization mode", self._exit_initialization_mode)
 
     def _exit_initialization_mode(self):
+        self._settle(final=True)
         if self.failed:
             return
         rail = self._rail()
@@ -189,8 +204,13 @@ class VehicleFmu(Fmi2Slave):
         if problem:  # parameters may also arrive from other FMUs during initialisation
             self._fail(problem)
             return
-        # Settle on the rail as the track gives it at the start.
+        # Settle on the rail as it will be under the static loads: the free displacement
+        # leaves out the force of the coming step, which the instantaneous compliance adds
+        # (at equilibrium each wheel carries its static load).
         self.dynamics = self._dynamics(1e-4)
+        rail = rail + self.values["track_compliance"] * self.dynamics.static_wheel_forces
+        if self.values["input_delay"]:  # as in each step: the track has not taken the last force
+            rail = rail + self.values["track_compliance_2"] * self.wheel["force"]
         self.start_rail = rail
         self.dynamics.equilibrate(rail)
         self._outputs(self.dynamics.contact_force)
@@ -220,6 +240,10 @@ class VehicleFmu(Fmi2Slave):
         return self._guarded(f"t = {current_time:.6g} s", self._step, current_time, step_size, rail)
 
     def _step(self, current_time, step_size, rail) -> bool:
+        if self.values["input_delay"]:
+            # Under a Jacobi master the track has not yet taken the force this vehicle gave
+            # at the last step; it adds its two-step response to the free displacement.
+            rail = rail + self.values["track_compliance_2"] * self.wheel["force"]
         d = self.dynamics
         if abs(step_size - d.dt) > 1e-12 * step_size:
             # Newmark's effective matrices belong to one step size: carry the state over.
