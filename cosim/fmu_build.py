@@ -48,7 +48,8 @@ def track_kernel(site: Site, step: float, supports: bool, cache: Path = CACHE) -
     """The site's kernels for the step, from the cache under build/cache when it holds
     them for exactly these inputs (the key hashes the whole track and every setting)."""
     track = site.track()
-    key = _digest("kernel-v1", track, step, supports)
+    # v2: kernels carry ground that couples the supports, and judge the tail after the load.
+    key = _digest("kernel-v2", track, step, supports)
     path = Path(cache) / f"kernel-{key}.npz"
     if path.exists():
         try:

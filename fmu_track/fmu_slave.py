@@ -103,6 +103,7 @@ class TrackFmu(Fmi2Slave):
         self._get = {vr: var.getter for vr, var in self.vars.items()}
         self._set = {vr: var.setter for vr, var in self.vars.items() if var.setter is not None}
         self.conv = self.engine.Convolution(self.kernel, self.n)
+        self.kernel.tables.clear()  # the convolution holds its own (padded) copy: soil kernels are large
         self._stale = set()
         self._at = np.zeros(self.n)
         self._past = []  # the wheels' last three positions

@@ -24,11 +24,15 @@ transform leaves a trace there and before it, which is measured and reported as
 soils are usually given, is not causal either: its response starts before the load by a
 small precursor.  The kernels keep the response after the load; a precursor above
 ACAUSAL_TOLERANCE of the energy is refused.
+
+Ground that couples the supports (a 2.5D subgrade at the coupled level) enters G through
+:func:`fmu_track.coupled_ground.coupled_correction`.
 """
 from dataclasses import dataclass
 
 import numpy as np
 
+from .coupled_ground import coupled_correction, coupling_band
 from .track import Track, greens
 
 # 1e-3 leaves the contact force under a harmonic roughness 1.4 % low at 20 Hz on Kingston
@@ -39,8 +43,9 @@ MAX_WINDOW = 2**16
 # The raw tables must fit in memory beside everything else.
 MAX_BYTES = 4e9
 # Energy before the load (negative times) a kernel may drop: the hysteretic soil damping
-# of the 2.5D Kingston sections leaves about 2e-4.
-ACAUSAL_TOLERANCE = 1e-3
+# of the 2.5D Kingston section leaves 3.5e-4 at the local level and 2.8e-3 coupled, where
+# the moving-load deflection then lands 1.4 to 2.7 % off (docs/site-format.md).
+ACAUSAL_TOLERANCE = 1e-2
 # Frequencies solved at once; bounds the memory of the banded solves.
 FREQUENCY_CHUNK = 1024
 
@@ -140,8 +145,10 @@ def _window(track: Track, dt: float, fold: int, tail_tolerance: float) -> int:
     while True:
         omega = 2 * np.pi * np.fft.rfftfreq(n * fold, dt / fold)
         energy = 0.0
+        low = np.flatnonzero(np.abs(omega) < coupling_band(track))
         for x in (0.0, d / 2):
             g = greens(track, [x], [x], omega)[:, 0, 0]
+            g[low] += coupled_correction(track, [x], [[x]], omega[low])[0, 0]
             energy = energy + _samples(g, omega, dt, fold, n, 1.0) ** 2
         lags = _lags(energy[:n // 2], tail_tolerance / 2)
         if 0 < lags <= n // 2 - n // 8:
@@ -171,14 +178,6 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = 20.0, 
             "convolution kernels need a periodic track; this site overrides supports "
             f"{sorted(track.overrides)}"
         )
-    if getattr(track.support.subgrade, "coupled", False):
-        # The kernels come from the fixed-frame Green's function, where each support stands
-        # on its own ground; the soil's coupling between supports is not in it yet.
-        raise ValueError(
-            "this site's 2.5D subgrade is at the coupled level (supports interact through the soil), which "
-            "the time-domain kernels cannot carry yet: they stand each support on its own ground. Use a copy "
-            "of the site with level = \"local\" in [subgrade], knowing that at Kingston site 1 the local "
-            "level gives about 1.4 mm at 193 km/h where the coupled level gives 2.5 mm (docs/validation.md)")
     if not (dt > 0 and np.isfinite(dt)):
         raise ValueError(f"the step must be a positive number of seconds, got {dt!r}")
     d = track.spacing
@@ -203,11 +202,15 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = 20.0, 
             factors["subgrade_force"] = ratios["subgrade_force"]
         raw = {name: np.empty((phases, offsets.size, n)) for name in names}
         static = np.empty((phases, offsets.size))
+        # Ground that couples the supports adds its correction below the table's band.
+        low = np.flatnonzero(np.abs(omega) < coupling_band(track))
+        coupled = coupled_correction(track, sources, sources[:, None] + offsets[None, :], omega[low])
         for p, source in enumerate(sources):
             rows = np.concatenate([
                 greens(track, source + offsets, [source], omega[i:i + FREQUENCY_CHUNK])[:, :, 0]
                 for i in range(0, omega.size, FREQUENCY_CHUNK)
             ]).T
+            rows[:, low] += coupled[p]
             for name in names:
                 raw[name][p] = _samples(rows, omega, dt, fold, n, factors[name])
             static[p] = rows[:, 0].real

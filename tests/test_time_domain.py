@@ -121,8 +121,3 @@ def test_kernels_of_the_soft_2p5d_section_meet_the_tail_criterion_and_follow_the
         ref = moving_loads(track, [0.0], [1e5], speed).at(speed * t[steady], t[steady])
         assert np.abs(u[steady, 0] - ref).max() < 0.03 * ref.max()
 
-
-def test_kernels_refuse_the_coupled_soil_level_they_cannot_carry():
-    track = load_site("kingston-site1-fem25d").track()  # level = "coupled", the default
-    with pytest.raises(ValueError, match='coupled level.*level = "local"'):
-        build_kernel(track, 1e-3)

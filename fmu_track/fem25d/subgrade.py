@@ -88,12 +88,12 @@ class Fem25dSubgrade:
         wavenumber `xi`) when the level is coupled and `xi` is given, else local."""
         omega = np.asarray(omega, float)
         if self.coupled and xi is not None:
-            return 1 / self.bloch_compliance(omega, xi)
+            return _fade_low_loss(1 / self.bloch_compliance(omega, xi), omega)
         return self._local_impedance(omega)
 
     def _local_impedance(self, omega: np.ndarray) -> np.ndarray:
-        """The local impedance made causal, so that it has an impulse response (the
-        time-domain kernels are built on it):
+        """The local impedance made fit for the time domain, so that it has an impulse
+        response (the coupled one gets the first of these too):
 
         - the material damping of the section is hysteretic (rate-independent), whose
           loss does not vanish at omega = 0; below LOW_FREQUENCY it is faded out as
@@ -113,14 +113,20 @@ class Fem25dSubgrade:
         s = np.clip((w - top) / (band - top), 0.0, 1.0)
         blend = s * s * (3 - 2 * s)  # smoothstep: value and slope continuous at both ends
         k = (1 - blend) * table + blend * dashpot
-        omega_c = 2 * np.pi * LOW_FREQUENCY
-        k = k.real + 1j * k.imag * w / np.sqrt(w * w + omega_c * omega_c)
-        return np.where(omega < 0, k.conj(), k)
+        return np.where(omega < 0, _fade_low_loss(k, w).conj(), _fade_low_loss(k, w))
 
     @cached_property
     def _local_table(self):
         grid = np.linspace(0.0, self.table.band, 513)
         return grid, self.point_compliance(grid)
+
+
+def _fade_low_loss(k: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """The hysteretic loss faded out below LOW_FREQUENCY, as omega / sqrt(omega^2 +
+    omega_c^2): a loss that does not vanish at rest has no impulse response."""
+    w = np.abs(omega)
+    omega_c = 2 * np.pi * LOW_FREQUENCY
+    return k.real + 1j * k.imag * w / np.sqrt(w * w + omega_c * omega_c)
 
 
 def _cache_path(sub: Fem25dSubgrade) -> Path:

@@ -1,0 +1,92 @@
+"""Ground that couples the supports, in the fixed frame: the correction to the rail Green's
+function of :mod:`fmu_track.track`, whose supports each stand on their own ground.
+
+On the periodic track a point load at x_s splits into Bloch loads
+sum_m delta(x - x_s - m d) e^{-i kappa m d}, kappa over the Brillouin zone (conventions in
+:mod:`fmu_track.fourier`).  Under each, every support moves as U e^{-i kappa m d}, so the
+coupled ground answers with the Bloch-summed impedance the moving-load solution uses
+(support.stiffness(omega, kappa)), and the rail responds as
+
+    u_kappa(x) = S(x - x_s) - K S(-x_s) S(x) / (1 + K S(0)),
+    S(y) = (1/d) sum_n e^{-i xi_n y} / P(xi_n),   xi_n = kappa + 2 pi n / d,
+
+with P the rail operator and K the support's dynamic stiffness.  G = (d / 2 pi) int u_kappa
+d kappa.  The free-rail term is the same for local and coupled ground, so
+
+    G_coupled - G_local = -(d / 2 pi) int (K_c - K_l) S(-x_s) S(x) / ((1 + K_c S0)(1 + K_l S0)) d kappa.
+
+S is Bloch-periodic, S(m d + s) = e^{-i kappa m d} S(s), so one FFT over a uniform kappa grid
+(spectrally accurate for the periodic integrand) gives every cell m at once.  The correction
+is computed up to the highest frequency the 2.5D table resolves and faded out over its
+margin: above it the ground is the local spring and dashpot.
+"""
+import numpy as np
+
+from .track import Track
+
+# Bloch wavenumbers over the zone: resolves the soil's wave peaks at 5 % damping, and puts
+# the aliased cells (beyond KAPPAS / 2) far beyond any kernel's reach.
+KAPPAS = 2048
+# Rail harmonics each side in S; the terms fall off as n^-4.
+HARMONICS = 32
+
+
+def coupling_band(track: Track) -> float:
+    """The angular frequency (rad/s) below which the ground couples the supports; 0 if it
+    does not."""
+    sub = track.support.subgrade
+    return float(sub.table.band) if getattr(sub, "coupled", False) else 0.0
+
+
+def coupled_correction(track: Track, sources, receivers, omega) -> np.ndarray:
+    """G_coupled - G_local (m/N), shape (len(sources), receivers.shape[1], len(omega)), for
+    receivers (len(sources), n) at absolute positions (m); zero where the ground does not
+    couple the supports or above the table's band."""
+    sources = np.atleast_1d(np.asarray(sources, float))
+    receivers = np.asarray(receivers, float).reshape(sources.size, -1)
+    omega = np.atleast_1d(np.asarray(omega, float))
+    out = np.zeros((sources.size, receivers.shape[1], omega.size), dtype=complex)
+    sub = track.support.subgrade
+    if not getattr(sub, "coupled", False):
+        return out
+    top, band = sub.table.omega_max, sub.table.band
+    d = track.spacing
+    cell = np.floor(receivers / d)
+    within = receivers - cell * d
+    # The receivers' places in their cells, to 1e-9 m (grid kernels have a handful).
+    places, where = np.unique(np.round(within, 9), return_inverse=True)
+    where = where.reshape(receivers.shape)
+    m = cell.astype(int) % KAPPAS
+    kappa = 2 * np.pi * (np.arange(KAPPAS) + 0.5) / (KAPPAS * d)
+    for k, w in enumerate(omega):
+        if abs(w) >= band:
+            continue
+        s = np.clip((abs(w) - top) / (band - top), 0.0, 1.0)
+        fade = 1 - s * s * (3 - 2 * s)
+        delta = _cells(track, w, kappa, sources, places)  # (sources, places, cells)
+        out[:, :, k] = fade * delta[np.arange(sources.size)[:, None], where, m]
+    return out
+
+
+def _cells(track: Track, omega: float, kappa: np.ndarray, sources: np.ndarray, places: np.ndarray) -> np.ndarray:
+    """The correction for each source, receiver place in its cell and cell m (by FFT index)."""
+    rail, d = track.rail, track.spacing
+    ei = rail.complex_bending_stiffness(np.array([omega]))[0]
+    n = np.arange(-HARMONICS, HARMONICS + 1)
+    xi = kappa[:, None] + 2 * np.pi * n[None, :] / d
+    inv_p = 1 / (ei * xi**4 - rail.axial_force * xi**2 - rail.mass_per_length * omega**2)
+    tail = 2 * (d / (2 * np.pi)) ** 4 / (3 * ei * (HARMONICS + 0.5) ** 3)
+    s0 = (inv_p.sum(axis=1) + tail) / d
+
+    def lattice(y):  # S(y) for each kappa (rows) and y (columns)
+        return np.einsum("kn,knj->kj", inv_p, np.exp(-1j * xi[:, :, None] * y[None, None, :])) / d
+
+    at_sources, at_places = lattice(-sources), lattice(places)
+    chain = track.support
+    k_local = chain.stiffness(np.array([omega]))[0]
+    k_coupled = chain.stiffness(np.full(kappa.size, omega), kappa)
+    weight = (k_coupled - k_local) / ((1 + k_coupled * s0) * (1 + k_local * s0))
+    f = weight[None, None, :] * at_sources.T[:, None, :] * at_places.T[None, :, :]  # (src, place, kappa)
+    # -(d / 2 pi) * (2 pi / (N d)) sum_j f_j e^{-i kappa_j m d}, kappa_j = 2 pi (j + 1/2) / (N d)
+    cells = np.fft.fftfreq(KAPPAS, 1.0 / KAPPAS)
+    return -np.fft.fft(f, axis=-1) / KAPPAS * np.exp(-1j * np.pi * cells / KAPPAS)[None, None, :]

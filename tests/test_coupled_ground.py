@@ -1,0 +1,112 @@
+"""Ground that couples the supports, in the fixed frame (fmu_track.coupled_ground): the Bloch
+formula against the exact Green's function of fmu_track.track, the FFT over cells against
+the formula summed directly, and the time domain against the moving-load solution."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fmu_track.coupled_ground import coupled_correction
+from fmu_track.site import load_site
+from fmu_track.track import greens
+
+
+def lattice(track, omega, kappa, y, harmonics=64):
+    """S(y) = (1/d) sum_n e^{-i xi_n y} / P(xi_n) for each kappa, written out plainly."""
+    rail, d = track.rail, track.spacing
+    ei = rail.complex_bending_stiffness(np.array([omega]))[0]
+    xi = kappa[:, None] + 2 * np.pi * np.arange(-harmonics, harmonics + 1)[None, :] / d
+    return (np.exp(-1j * xi * y) / (ei * xi**4 - rail.axial_force * xi**2 - rail.mass_per_length * omega**2)).sum(1) / d
+
+
+def kappas(track, n=4096):
+    return 2 * np.pi * (np.arange(n) + 0.5) / (n * track.spacing)
+
+
+@pytest.mark.parametrize("f", [0.0, 5.0, 50.0, 300.0])
+def test_the_bloch_integral_gives_the_exact_greens_function(f):
+    """(d / 2 pi) int [S(x - x_s) - K S(-x_s) S(x) / (1 + K S(0))] d kappa = G(x, x_s), the
+    transfer-matrix answer, for supports on their own ground."""
+    track = load_site("kingston-site1").track()
+    omega, kappa = 2 * np.pi * f, kappas(track)
+    k = track.support.stiffness(np.array([omega]))[0]
+    xs = 0.1
+    for x in (0.1, 0.5, 2.0):
+        u = lattice(track, omega, kappa, x - xs) - k * lattice(track, omega, kappa, -xs) * lattice(
+            track, omega, kappa, x) / (1 + k * lattice(track, omega, kappa, 0.0))
+        exact = greens(track, [x], [xs], np.array([omega]))[0, 0, 0]
+        assert abs(u.mean() / exact - 1) < 1e-5
+
+
+class _LatticeGround:
+    """Ground whose supports are tied to their neighbours by springs: under a Bloch wave
+    e^{-i kappa m d} each seat feels k (1 + 0.4 (1 - cos kappa d)) + i omega c; on its own,
+    k + i omega c."""
+
+    rigid = False
+    coupled = True
+
+    class table:
+        omega_max = 2 * np.pi * 20.0
+        band = 2 * np.pi * 26.0
+
+    def impedance(self, omega, xi=None):
+        omega = np.asarray(omega, float)
+        coupling = 0.0 if xi is None else 0.4 * (1 - np.cos(np.asarray(xi) * 0.61))
+        return 6e7 * (1 + coupling) + 1j * omega * 5e5
+
+
+def test_the_cells_by_fft_equal_the_correction_summed_directly():
+    base = load_site("kingston-site1").track()
+    track = dataclasses.replace(base, support=dataclasses.replace(base.support, subgrade=_LatticeGround()))
+    omega = 2 * np.pi * 8.0
+    sources = np.array([0.0, 0.2])
+    receivers = sources[:, None] + np.array([-3.1, 0.0, 0.45, 5.0])[None, :]
+    got = coupled_correction(track, sources, receivers, [omega])[:, :, 0]
+    kappa = kappas(track, 2048)
+    chain = track.support
+    k_local = chain.stiffness(np.array([omega]))[0]
+    k_coupled = chain.stiffness(np.full(kappa.size, omega), kappa)
+    s0 = lattice(track, omega, kappa, 0.0, 32)
+    weight = (k_coupled - k_local) / ((1 + k_coupled * s0) * (1 + k_local * s0))
+    for i, xs in enumerate(sources):
+        for j, x in enumerate(receivers[i]):
+            want = -(weight * lattice(track, omega, kappa, -xs, 32) * lattice(track, omega, kappa, x, 32)).mean()
+            # The module adds the closed-form n^-4 tail of S(0) beyond its harmonics.
+            assert abs(got[i, j] - want) <= 1e-6 * abs(want)
+    assert np.abs(got).max() > 1e-3 * abs(greens(track, [0.0], [0.0], np.array([omega]))[0, 0, 0])
+    # Above the table's band the ground is the local one.
+    assert np.all(coupled_correction(track, sources, receivers, [2 * np.pi * 30.0]) == 0)
+
+
+@pytest.mark.slow
+def test_the_coupled_soft_section_follows_the_moving_load_and_carries_its_rayleigh_wave():
+    """Kingston site 1 over its swamp, coupled level, kernels for 1e-3 s.  The section's
+    hysteretic damping is not causal: the kernels drop a precursor of 2.8e-3 of their energy,
+    and at 30 and 60 m/s the time domain lands 2.7 and 1.4 % above the frequency domain
+    (docs/site-format.md); the bound is 3 %, the model's, not the 1 % of a causal track."""
+    from fmu_track.convolution import Convolution
+    from fmu_track.kernel import build_kernel
+    from fmu_track.moving_load import moving_loads
+
+    track = load_site("kingston-site1-fem25d").track()
+    dt = 1e-3
+    kernel = build_kernel(track, dt, reach=20.0)
+    assert kernel.tail_fraction < 1e-5
+    assert kernel.memory > 0.5  # the soft ground carries a load's waves for long
+    # The response 19.5 m away peaks a Rayleigh-wave travel time after the load: about 84
+    # m/s here, the critical speed the site's moving-load sweep finds near 300 km/h.
+    i = int(np.argmin(np.abs(kernel.offsets - 19.52)))
+    arrival = (np.argmax(np.abs(kernel.tables["displacement"][0, i])) + 1) * dt
+    assert 60 < 19.52 / arrival < 110
+    for speed in (30.0, 60.0):
+        steps = 2 * kernel.lags + int(2 * track.spacing / (speed * dt))
+        conv = Convolution(kernel, 1)
+        u = np.empty(steps)
+        for n in range(steps):
+            conv.push([1e5], [speed * (n + 0.5) * dt])
+            u[n] = conv.response("displacement", [speed * (n + 1) * dt])[0]
+        t = (np.arange(steps) + 1) * dt
+        steady = slice(kernel.lags, None)
+        ref = moving_loads(track, [0.0], [1e5], speed).at(speed * t[steady], t[steady])
+        assert np.abs(u[steady] - ref).max() < 0.03 * ref.max()
