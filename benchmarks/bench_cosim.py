@@ -10,6 +10,8 @@
 4. Run 1 on the soft ground of kingston-site1-fem25d (2.5D section, at the local level), for
    --soil-duration s; its kernels are built once (about 200 s) and then read from
    build/cache.
+5. The same at the coupled level, the site's default, for --coupled-duration s; its kernels
+   take tens of minutes to build the first time.
 Figures go to docs/benchmarks.md by hand, with the machine and the date.
 """
 import argparse
@@ -73,6 +75,7 @@ def main():
     p.add_argument("--duration", type=float, default=2.0)
     p.add_argument("--acela-duration", type=float, default=0.05)
     p.add_argument("--soil-duration", type=float, default=0.5)
+    p.add_argument("--coupled-duration", type=float, default=0.2)
     args = p.parse_args()
     site = load_site("kingston-site1")
     with tempfile.TemporaryDirectory() as tmp:
@@ -120,6 +123,15 @@ def main():
         s = result.summary()
         print(f"   {s['steps']} steps: wall {s['wall_s']:.1f} s, {1e6 * s['wall_s'] / s['steps']:.0f} us per step, "
               f"real-time factor {s['real_time_factor']:.2f}")
+
+        start = time.perf_counter()
+        coupled = build_track_fmu(load_site("kingston-site1-fem25d"), 4, tmp / "coupled4.fmu")
+        print(f"5. the same site at the coupled level (kernels {coupled.kernel.lags} lags x "
+              f"{coupled.kernel.offsets.size} offsets) in {time.perf_counter() - start:.1f} s")
+        text = vehicle_on_track("coupled4", coupled.path, power, tmp / "coupled", SPEED, 20.0, args.coupled_duration)
+        s = run(load_scenario(write_scenario(tmp / "coupled4.toml", text)), show_progress=False).summary()
+        print(f"   {s['steps']} steps: wall {s['wall_s']:.1f} s, real-time factor {s['real_time_factor']:.2f}, "
+              f"peak rail deflection {s['peak_rail_deflection_mm']:.2f} mm")
 
 
 if __name__ == "__main__":

@@ -200,14 +200,9 @@ class VehicleFmu(Fmi2Slave):
             problem = f"wheel rail_free_displacement inputs {rail.tolist()}: must be finite numbers of metres"
             self._fail(problem)
             return
-        problem = self._parameters_problem()
-        if problem:  # parameters may also arrive from other FMUs during initialisation
-            self._fail(problem)
-            return
         # Settle on the rail as it will be under the static loads: the free displacement
         # leaves out the force of the coming step, which the instantaneous compliance adds
         # (at equilibrium each wheel carries its static load).
-        self.dynamics = self._dynamics(1e-4)
         rail = rail + self.values["track_compliance"] * self.dynamics.static_wheel_forces
         if self.values["input_delay"]:  # as in each step: the track has not taken the last force
             rail = rail + self.values["track_compliance_2"] * self.wheel["force"]
