@@ -30,7 +30,7 @@ from .table import ComplianceTable, build_table, wavenumber_grid
 CACHE_VERSION = 1
 # Bloch harmonics of the coupled level on each side; the terms fall off as k^-3.
 HARMONICS = 12
-# Hz: below this the hysteretic loss of the local impedance fades out (causality).
+# Hz: below this the hysteretic loss of the ground's impedance fades out (causality).
 LOW_FREQUENCY = 0.5
 # Wavenumbers (rad/m) for the footprint impedance integral of the local level.
 _POINT_XI = np.geomspace(1e-3, 2e3, 700)
