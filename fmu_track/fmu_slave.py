@@ -236,39 +236,32 @@ class TrackFmu(Fmi2Slave):
         return None
 
     def _outputs(self, position, start: bool = False):
-        # The free displacement is wanted where each wheel will be at the end of the next
-        # step: extrapolated from its last positions (exact for constant acceleration).
+        # The free displacement is wanted where each wheel will be at the end of the
+        # vehicle's next step: extrapolated from its last positions (exact for constant
+        # acceleration).
         x0, x1, x2 = self._past[-2:] + [position]
         if self.delay:
-            # Under a Jacobi master the first step brings the positions of t = 0 again.
+            # Under a Jacobi master the newest force ends where the step begins (at t = 0,
+            # a step before it): the rail outputs are those of the step's start, and the
+            # free displacement leaves out the two forces still to come.  The first step
+            # brings the positions of t = 0 again.
             if not start:
                 self._past = [x0, x1, x2]
-            self._delayed_outputs(position, start, x0, x1, x2)
-            return
-        self._past = [x0, x1, x2]
-        ahead_at = 3 * x2 - 3 * x1 + x0
-        if self._free_at is not None and np.all(np.abs(position - self._free_at) <= SAME_POSITION):
-            # The wheels are where the last free response was computed: the displacement
-            # now is that response plus what the newest forces added.
-            u = self._free + self.conv.newest("displacement", self._free_at)
+            self._lead = 1 if start else 0
+            ahead_at = 3 * x2 - 3 * x1 + x0 if start else 6 * x2 - 8 * x1 + 3 * x0
+            u = self.conv.response("displacement", position, self._lead)
+            free = self.conv.response("displacement", ahead_at, ahead=2)
         else:
-            u = self.conv.response("displacement", position)
-        self._free = self.conv.response("displacement", ahead_at, ahead=1)
-        self._free_at = ahead_at
-        self.wheel["rail_displacement"][:] = u
-        self.wheel["rail_free_displacement"][:] = self._free
-        self._at = position
-        self._stale = {"velocity", "rail", "sleepers"}
-
-    def _delayed_outputs(self, position, start, x0, x1, x2):
-        """Under a Jacobi master the newest force ends where the step begins (at t = 0, a
-        step before it): the rail outputs are those of the step's start, and the free
-        displacement is that at the end of the vehicle's next step, where the wheel will
-        then be, without the two forces still to come."""
-        self._lead = 1 if start else 0
-        ahead_at = 3 * x2 - 3 * x1 + x0 if start else 6 * x2 - 8 * x1 + 3 * x0
-        u = self.conv.response("displacement", position, self._lead)
-        free = self.conv.response("displacement", ahead_at, ahead=2)
+            self._past = [x0, x1, x2]
+            ahead_at = 3 * x2 - 3 * x1 + x0
+            if self._free_at is not None and np.all(np.abs(position - self._free_at) <= SAME_POSITION):
+                # The wheels are where the last free response was computed: the
+                # displacement now is that response plus what the newest forces added.
+                u = self._free + self.conv.newest("displacement", self._free_at)
+            else:
+                u = self.conv.response("displacement", position)
+            free = self._free = self.conv.response("displacement", ahead_at, ahead=1)
+            self._free_at = ahead_at
         self.wheel["rail_displacement"][:] = u
         self.wheel["rail_free_displacement"][:] = free
         self._at = position

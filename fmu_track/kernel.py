@@ -144,12 +144,12 @@ def _window(track: Track, dt: float, fold: int, tail_tolerance: float) -> int:
     d = track.spacing
     while True:
         omega = 2 * np.pi * np.fft.rfftfreq(n * fold, dt / fold)
-        energy = 0.0
+        points = np.array([0.0, d / 2])
+        g = np.stack([greens(track, [x], [x], omega)[:, 0, 0] for x in points])
         low = np.flatnonzero(np.abs(omega) < coupling_band(track))
-        for x in (0.0, d / 2):
-            g = greens(track, [x], [x], omega)[:, 0, 0]
-            g[low] += coupled_correction(track, [x], [[x]], omega[low])[0, 0]
-            energy = energy + _samples(g, omega, dt, fold, n, 1.0) ** 2
+        # One call for both points: the coupled ground's impedances are shared.
+        g[:, low] += coupled_correction(track, points, points[:, None], omega[low])[:, 0]
+        energy = (_samples(g, omega, dt, fold, n, 1.0) ** 2).sum(axis=0)
         lags = _lags(energy[:n // 2], tail_tolerance / 2)
         if 0 < lags <= n // 2 - n // 8:
             return n

@@ -139,7 +139,7 @@ def solve_contact(a, coupling, c_h: float = DEFAULT_C_H, force_scale: float = 1e
     """
     a = np.asarray(a, dtype=float)
     coupling = np.asarray(coupling, dtype=float)
-    stiffness = 1.5 * c_h ** (2 / 3) * force_scale ** (1 / 3)  # hertz_stiffness at force_scale
+    stiffness = float(hertz_stiffness(force_scale, c_h))
     base_force = FORCE_TOLERANCE * force_scale
     size_a = np.abs(a).max()
     delta = a - coupling @ np.asarray(start, dtype=float) if start is not None else a.copy()
@@ -316,6 +316,8 @@ class VehicleDynamics:
         self._gravity = gravity_loads(vehicle)
         self._static = static_wheel_forces(vehicle) / 2
         self._force_scale = float(self._static.mean())
+        # The contact stiffness at that force: the scale of solve_contact's convergence test.
+        self._contact_stiffness = float(hertz_stiffness(self._force_scale, self.c_h))
 
         # Newmark in increments: (K + 2C/dt + 4M/dt^2) dq = f_{n+1} - K q + (4M/dt + C) qd + M qdd,
         # which at rest in equilibrium gives dq = 0 to rounding (not the difference of two
@@ -510,12 +512,10 @@ class VehicleDynamics:
         r_next = self._irregularity(self.wheel_positions(t_next))
         h = self.dt
         if advance is not None and self.compiled:
-            scale = self._force_scale
-            stiffness = 1.5 * self.c_h ** (2 / 3) * scale ** (1 / 3)
             converged, q, qd, qdd, p, delta, u, held = advance(
                 self._q, self._qd, self._qdd, self._p, free, r_next, self._predict, self._predict_gravity,
-                self._flex, self._compliance_matrix, self._coupling, h, self.c_h, stiffness,
-                FORCE_TOLERANCE * scale, NEWTON_ITERATIONS, _EPS)
+                self._flex, self._compliance_matrix, self._coupling, h, self.c_h, self._contact_stiffness,
+                FORCE_TOLERANCE * self._force_scale, NEWTON_ITERATIONS, _EPS)
             if converged:  # else the numpy step below, with its fallback
                 self._q, self._qd, self._qdd, self._p, self._delta, self._u = q, qd, qdd, p, delta, u
                 self._steps += 1

@@ -112,8 +112,8 @@ class Fem25dSubgrade:
         dashpot = edge.real + 1j * w * edge.imag / top
         s = np.clip((w - top) / (band - top), 0.0, 1.0)
         blend = s * s * (3 - 2 * s)  # smoothstep: value and slope continuous at both ends
-        k = (1 - blend) * table + blend * dashpot
-        return np.where(omega < 0, _fade_low_loss(k, w).conj(), _fade_low_loss(k, w))
+        k = _fade_low_loss((1 - blend) * table + blend * dashpot, w)
+        return np.where(omega < 0, k.conj(), k)
 
     @cached_property
     def _local_table(self):
