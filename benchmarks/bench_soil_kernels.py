@@ -1,0 +1,59 @@
+"""Kernels of the soft 2.5D ground: build time, size, and the time domain against the
+frequency-domain moving-load deflection (docs/site-format.md, docs/benchmarks.md).
+
+    python benchmarks/bench_soil_kernels.py [--level coupled|local] [--step 1e-3] [--reach 20]
+                                            [--speeds 30,60,80]
+
+On kingston-site1-fem25d (its 2.5D table cached under build/cache, or built first).
+"""
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from fmu_track.convolution import Convolution  # noqa: E402
+from fmu_track.kernel import build_kernel  # noqa: E402
+from fmu_track.moving_load import moving_loads  # noqa: E402
+from fmu_track.site import load_site  # noqa: E402
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--level", choices=("coupled", "local"), default="coupled")
+    p.add_argument("--step", type=float, default=1e-3)
+    p.add_argument("--reach", type=float, default=20.0)
+    p.add_argument("--speeds", default="30,60,80")
+    args = p.parse_args()
+    track = load_site("kingston-site1-fem25d").track()
+    if args.level == "local":
+        sub = dataclasses.replace(track.support.subgrade, coupled=False)
+        track = dataclasses.replace(track, support=dataclasses.replace(track.support, subgrade=sub))
+    dt = args.step
+    start = time.perf_counter()
+    kernel = build_kernel(track, dt, reach=args.reach)
+    size = sum(t.nbytes for t in kernel.tables.values()) / 1e6
+    print(f"{args.level} level, {dt:g} s, reach {args.reach:g} m: built in {time.perf_counter() - start:.1f} s; "
+          f"{kernel.lags} lags ({kernel.memory:.3f} s) x {kernel.offsets.size} offsets, {size:.0f} MB; "
+          f"tail {kernel.tail_fraction:.2g}, precursor {kernel.acausal_fraction:.2g}")
+    for speed in (float(v) for v in args.speeds.split(",")):
+        steps = 2 * kernel.lags + int(2 * track.spacing / (speed * dt))
+        conv = Convolution(kernel, 1)
+        u = np.empty(steps)
+        for n in range(steps):
+            conv.push([1e5], [speed * (n + 0.5) * dt])
+            u[n] = conv.response("displacement", [speed * (n + 1) * dt])[0]
+        t = (np.arange(steps) + 1) * dt
+        steady = slice(kernel.lags, None)
+        ref = moving_loads(track, [0.0], [1e5], speed).at(speed * t[steady], t[steady])
+        print(f"  {speed:g} m/s: peak {1e3 * u[steady].max():.3f} mm against {1e3 * ref.max():.3f} mm "
+              f"({100 * (u[steady].max() / ref.max() - 1):+.1f} %), largest difference "
+              f"{100 * np.abs(u[steady] - ref).max() / ref.max():.1f} % of the peak")
+
+
+if __name__ == "__main__":
+    main()
