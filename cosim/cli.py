@@ -297,6 +297,51 @@ def cmd_soil(args) -> None:
     _emit(args, payload, "\n".join(lines))
 
 
+def _fem25d_site(name: str, what: str):
+    from fmu_track.fem25d.subgrade import Fem25dSubgrade
+
+    site = load_site(name)
+    if not isinstance(site.support.subgrade, Fem25dSubgrade):
+        raise InputError(f"{name}: subgrade type is not fem25d; {what} needs the 2.5D cross-section")
+    return site
+
+
+def _speed_list(text: str, option: str) -> list[float]:
+    speeds = _numbers(text, option)
+    if min(speeds) <= 0:
+        raise InputError(f"{option} '{text}': speeds must be > 0 km/h")
+    return [kmh_to_ms(v) for v in speeds]
+
+
+def cmd_ground(args) -> None:
+    from .ground_studies import run_ground
+
+    site = _fem25d_site(args.site, "the ground field")
+    train = load_train(args.train)
+    payload = run_ground(site, train, _speed_list(args.speed, "--speed"), Path(args.out), args.executor)
+    lines = [f"ground surface around the {train.name} on {site.name} (files under {args.out}):"]
+    for r in payload["speeds"]:
+        cone = f"cone-shaped, waves at {r['cone_wave_speed_m_s']:.0f} m/s" if r["cone_shaped"] else "no cone"
+        lines.append(f"  {r['speed_kmh']:.0f} km/h: peak surface displacement {r['peak_surface_displacement_mm']:.2f} mm "
+                     f"beside the track, front {cone}; {r['plot']}")
+    _emit(args, payload, "\n".join(lines))
+
+
+def cmd_stress(args) -> None:
+    from .ground_studies import run_stress
+
+    site = _fem25d_site(args.site, "the subgrade stress")
+    train = load_train(args.train)
+    payload = run_stress(site, train, _speed_list(args.speeds, "--speeds"), Path(args.out), args.executor)
+    lines = [f"peak vertical compressive stress in the subgrade of {site.name} under the {train.name} "
+             f"(zone of influence: at least {100 * payload['influence_share']:.0f} % of the peak)"]
+    for r in payload["speeds"]:
+        lines.append(f"  {r['speed_kmh']:.0f} km/h: {r['peak_stress_kpa']:.1f} kPa at depth {r['peak_stress_at_z_m']:.2f} m, "
+                     f"zone {r['influence_area_m2']:.1f} m2 reaching {r['influence_depth_m']:.1f} m")
+    lines.append(f"files: {payload['csv']}, {payload['plot']}")
+    _emit(args, payload, "\n".join(lines))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="trackfmu", description="Coupled vehicle-track-soil dynamics: track studies and FMUs.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -337,6 +382,21 @@ def build_parser() -> argparse.ArgumentParser:
     so.add_argument("--plot", help="PNG file to write")
     so.set_defaults(run=cmd_soil)
 
+    gr = sub.add_parser("ground", help="ground-surface field and wave-front arrival times around a passing train (2.5D sites)")
+    gr.add_argument("site")
+    gr.add_argument("--train", required=True)
+    gr.add_argument("--speed", required=True, help="train speeds in km/h, comma separated")
+    gr.add_argument("--out", default="build/ground", help="folder for CSV and PNG files (default build/ground)")
+
+    st = sub.add_parser("stress", help="peak vertical compressive stress in the cross-section under a passing train (2.5D sites)")
+    st.add_argument("site")
+    st.add_argument("--train", required=True)
+    st.add_argument("--speeds", required=True, help="train speeds in km/h, comma separated, e.g. 18,125,240,306")
+    st.add_argument("--out", default="build/stress", help="folder for CSV and PNG files (default build/stress)")
+    for cmd, run in ((gr, cmd_ground), (st, cmd_stress)):
+        cmd.add_argument("--executor", default="local", help="local (default) or the address of a Dask scheduler")
+        cmd.set_defaults(run=run)
+
     bt = sub.add_parser("build-track", help="build the track FMU of a site (FMI 2.0 Co-Simulation)")
     bt.add_argument("site")
     bt.add_argument("--wheels", required=True, help="number of wheels on the modelled rail")
@@ -360,7 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--out", default="build/demo", help="folder for FMUs and results (default build/demo)")
     m.set_defaults(run=cmd_demo)
 
-    for cmd in (r, d, s, g, so, bt, bv, ru, m):
+    for cmd in (r, d, s, g, so, gr, st, bt, bv, ru, m):
         cmd.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     return p
 

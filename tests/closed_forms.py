@@ -178,3 +178,22 @@ def layered_strip_compliance(xi, omega, layers, halfspace, half_width):
     g0, nu0 = layers[0][1], layers[0][2]
     tail = (1 - nu0) / (g0 * (1 + 2j * layers[0][4])) / (4 * b**2 * top**2)
     return 2 / np.pi * (np.trapezoid(integrand, eta) + tail)
+
+
+def newmark_rectangle_stress(pressure, y_range, x_range, z):
+    """Vertical stress (compression positive) at depth z below the origin of a uniform
+    pressure on the surface rectangle y_range x x_range of an elastic half-space: Newmark
+    (1935), the Boussinesq integral for the corner of a rectangle, superposed with signs
+    over the four rectangles the origin cuts."""
+
+    def corner(a, b):
+        m, n = a / z, b / z
+        s = m * m + n * n + 1
+        term = 2 * m * n * np.sqrt(s) / (m * m + n * n + m * m * n * n + 1) * (m * m + n * n + 2) / s
+        return pressure / (4 * np.pi) * (term + np.arctan2(2 * m * n * np.sqrt(s), s - m * m * n * n))
+
+    total = 0.0
+    for ya, sy in ((y_range[1], 1), (y_range[0], -1)):
+        for xa, sx in ((x_range[1], 1), (x_range[0], -1)):
+            total += sy * sx * np.sign(ya) * np.sign(xa) * corner(abs(xa), abs(ya))
+    return total

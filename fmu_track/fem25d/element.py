@@ -19,6 +19,32 @@ def _shape(r: float, s: float):
     return n, dn
 
 
+def _strain_operators(n: np.ndarray, dyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """B0 and Bx (6 x 12, Voigt order xx, yy, zz, yz, xz, xy) at one point from the shape
+    functions `n` and their derivatives `dyz` (rows d/dy, d/dz)."""
+    b0 = np.zeros((6, 12))
+    bx = np.zeros((6, 12))
+    for i in range(4):
+        ux, uy, uz = 3 * i, 3 * i + 1, 3 * i + 2
+        dy, dz = dyz[0, i], dyz[1, i]
+        b0[1, uy] = dy
+        b0[2, uz] = dz
+        b0[3, uy], b0[3, uz] = dz, dy
+        b0[4, ux] = dz
+        b0[5, ux] = dy
+        bx[0, ux] = n[i]
+        bx[4, uz] = n[i]
+        bx[5, uy] = n[i]
+    return b0, bx
+
+
+def centroid_strain_operators(coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """B0 and Bx at the element centre: the strain there is (B0 - i xi Bx) u_e for the
+    element's nodal displacements u_e at wavenumber xi."""
+    n, dn = _shape(0.0, 0.0)
+    return _strain_operators(n, np.linalg.solve(dn @ coords, dn))
+
+
 def quad_matrices(coords: np.ndarray, elasticity: np.ndarray, density: float):
     """K0, K1, K2 and the consistent mass M (each 12 x 12) of one element.
 
@@ -42,19 +68,7 @@ def quad_matrices(coords: np.ndarray, elasticity: np.ndarray, density: float):
             if det <= 0:
                 raise ValueError(f"element with corners {coords.tolist()} is inverted or degenerate")
             dyz = np.linalg.solve(jac, dn)  # rows d/dy, d/dz
-            b0 = np.zeros((6, 12))
-            bx = np.zeros((6, 12))
-            for i in range(4):
-                ux, uy, uz = 3 * i, 3 * i + 1, 3 * i + 2
-                dy, dz = dyz[0, i], dyz[1, i]
-                b0[1, uy] = dy
-                b0[2, uz] = dz
-                b0[3, uy], b0[3, uz] = dz, dy
-                b0[4, ux] = dz
-                b0[5, ux] = dy
-                bx[0, ux] = n[i]
-                bx[4, uz] = n[i]
-                bx[5, uy] = n[i]
+            b0, bx = _strain_operators(n, dyz)
             k0 += det * b0.T @ elasticity @ b0
             k1 += det * (bx.T @ elasticity @ b0 - b0.T @ elasticity @ bx)
             k2 += det * bx.T @ elasticity @ bx

@@ -1,15 +1,28 @@
-"""Where the independent wavenumber reductions run: local processes by default, or a Dask
-cluster named by its scheduler address; the results are the same."""
+"""Where the independent solves (wavenumber reductions, section fields) run: local
+processes by default, or a Dask cluster named by its scheduler address; the results are
+the same."""
 import multiprocessing
 import os
 from concurrent.futures import Executor, ProcessPoolExecutor
 
 from .model import Model
-from .table import _set_model
 
 # One BLAS thread per worker: the workers already fill the cores, and oversubscribed
 # BLAS threads made two workers slower than one.
 _SINGLE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+_WORKER_MODEL: Model | None = None
+
+
+def set_worker_model(model: Model) -> None:
+    """Give this process the model its tasks solve (the pools' initialiser)."""
+    global _WORKER_MODEL
+    _WORKER_MODEL = model
+
+
+def worker_model() -> Model:
+    return _WORKER_MODEL
 
 
 def local_executor(model: Model, workers: int | None = None) -> ProcessPoolExecutor:
@@ -20,7 +33,7 @@ def local_executor(model: Model, workers: int | None = None) -> ProcessPoolExecu
     try:
         # spawn: the children import numpy afresh and read the thread limits.
         pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_set_model, initargs=(model,))
+                                   initializer=set_worker_model, initargs=(model,))
         pool.submit(int).result()  # start the workers while the limits are set
     finally:
         for k, v in saved.items():
@@ -43,7 +56,7 @@ class DaskExecutor(Executor):
             self.client = Client(address, timeout="10s")
         except OSError as exc:
             raise ValueError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from None
-        self.client.run(_set_model, model)
+        self.client.run(set_worker_model, model)
 
     def submit(self, fn, /, *args, **kwargs):
         return self.client.submit(fn, *args, pure=False, **kwargs)

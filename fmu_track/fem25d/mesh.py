@@ -65,6 +65,16 @@ class Mesh:
         idx = np.flatnonzero(np.isclose(self.nodes[:, 1], 0.0))
         return idx[np.argsort(self.nodes[idx, 0])]
 
+    def exposed_top(self) -> np.ndarray:
+        """For each grid column, the highest node, ordered by y: the embankment crest and,
+        beyond the air, the ground beside it."""
+        y, z = self.nodes[:, 0], self.nodes[:, 1]
+        order = np.lexsort((z, np.round(y, 9)))
+        ys = np.round(y[order], 9)
+        first = np.concatenate([[True], ys[1:] != ys[:-1]])
+        nodes = order[first]
+        return nodes[np.argsort(y[nodes])]
+
 
 def graded(stops: list[float], sizes: list[float], fine_end: float, growth: float, max_size: float) -> np.ndarray:
     """Grid coordinates from stops[0] to stops[-1] with every stop a grid line.

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .executors import executor_for
 from .mesh import Block, Layer, MeshSpec, build_mesh
 from .model import assemble
 from .reduced import ReducedSweep
@@ -183,22 +184,20 @@ def compute_table(sub: Fem25dSubgrade, executor: str | None = None, log=sys.stde
     xi = wavenumber_grid(sub.xi_min, sub.xi_max, sub.per_decade)
     print(f"2.5D subgrade: {len(mesh.elements)} elements, {model.size} unknowns, {xi.size} wavenumbers "
           f"{sub.xi_min:g}-{sub.xi_max:g} rad/m, 0-{sub.spec.max_frequency:g} Hz", file=log)
-    from .executors import executor_for
-
     pool = executor_for(model, executor)
     try:
         table = build_table(model, xi, 2 * np.pi * sub.spec.max_frequency, sub.tol, pool,
-                            progress=lambda it, n: _progress(it, n, log))
+                            progress=lambda it, n: progress_bar(it, n, log))
     finally:
         pool.shutdown()
     print(f"2.5D subgrade: table computed in {time.perf_counter() - start:.1f} s", file=log)
     return table
 
 
-def _progress(iterable, total, log):
+def progress_bar(iterable, total, log, what="wavenumbers"):
     start = time.perf_counter()
     for i, item in enumerate(iterable, 1):
-        log.write(f"\r  wavenumbers [{'#' * int(30 * i / total):<30}] {i}/{total} {time.perf_counter() - start:6.1f} s")
+        log.write(f"\r  {what} [{'#' * int(30 * i / total):<30}] {i}/{total} {time.perf_counter() - start:6.1f} s")
         log.flush()
         yield item
     log.write("\n")

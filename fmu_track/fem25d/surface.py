@@ -39,7 +39,7 @@ def surface_receptance(sub: Fem25dSubgrade, freqs_hz, receivers_y, x: float = 0.
     model = assemble(mesh)
     # The top of the section, left to right (the embankment crest and, beyond air, the
     # ground beside it): interpolate u_z in y over the exposed top surface.
-    top = _exposed_top(mesh)
+    top = mesh.exposed_top()
     top = top[np.isin(3 * top + 2, model.free)]  # the fixed outer edge carries nothing
     top_y = mesh.nodes[top, 0]
     dof = np.searchsorted(model.free, 3 * top + 2)
@@ -56,12 +56,3 @@ def surface_receptance(sub: Fem25dSubgrade, freqs_hz, receivers_y, x: float = 0.
         out[i] = np.trapezoid(values * (footprint * np.cos(xi * x))[:, None], xi, axis=0) / np.pi
     return out
 
-
-def _exposed_top(mesh) -> np.ndarray:
-    """For each grid column, the highest node (the surface where air was removed)."""
-    y, z = mesh.nodes[:, 0], mesh.nodes[:, 1]
-    order = np.lexsort((z, np.round(y, 9)))
-    ys = np.round(y[order], 9)
-    first = np.concatenate([[True], ys[1:] != ys[:-1]])
-    nodes = order[first]
-    return nodes[np.argsort(y[nodes])]

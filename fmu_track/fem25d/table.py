@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .executors import set_worker_model, worker_model
 from .model import Model
 from .reduced import ReducedSweep, reduce_wavenumber
 
@@ -82,17 +83,9 @@ def wavenumber_grid(xi_min: float, xi_max: float, per_decade: int) -> np.ndarray
     return np.geomspace(xi_min, xi_max, count)
 
 
-_WORKER_MODEL: Model | None = None
-
-
-def _set_model(model: Model) -> None:
-    global _WORKER_MODEL
-    _WORKER_MODEL = model
-
-
 def _reduce(args) -> ReducedSweep:
     xi, band, tol = args
-    return reduce_wavenumber(_WORKER_MODEL, xi, band, tol=tol)
+    return reduce_wavenumber(worker_model(), xi, band, tol=tol)
 
 
 # Sweeps reach this far above the table's highest frequency (see ComplianceTable).
@@ -106,7 +99,7 @@ def build_table(model: Model, xi: np.ndarray, omega_max: float, tol: float = 1e-
     band = BAND_MARGIN * omega_max
     tasks = [(float(x), band, tol) for x in xi]
     if executor is None:
-        _set_model(model)
+        set_worker_model(model)
         results = list(progress(map(_reduce, tasks), len(tasks)))
     else:
         results = list(progress(executor.map(_reduce, tasks), len(tasks)))
