@@ -15,7 +15,7 @@ from vehicle_models.train import Train
 from .studies import ms_to_kmh, write_atomically
 
 # The arrival-time front is fitted over this band of the ground beside the track (m from
-# the centreline); beyond it the section's absorbing layers begin to matter.
+# the centreline): beyond the embankment, short of the absorbing layers.
 FRONT_BAND = (10.0, 30.0)
 # Stresses below this share of a speed's peak are outside its zone of influence.
 INFLUENCE = 0.1
@@ -38,6 +38,8 @@ def summarise(passage: GroundPassage, footprint: float) -> GroundSummary:
     y = passage.surface_y[beside]
     tau = passage.arrival_times()[beside]
     band = (y >= FRONT_BAND[0]) & (y <= FRONT_BAND[1])
+    if band.sum() < 2:  # a narrow section: all the ground beside the footprint
+        band = np.ones_like(band)
     slope = float(np.polyfit(y[band], tau[band], 1)[0])
     # A front trailing at slope s comes from waves of speed c with s = sqrt(1/c^2 - 1/v^2).
     cone = slope > 0
@@ -98,7 +100,8 @@ def run_stress(site: Site, train: Train, speeds, out: Path, executor: str | None
         })
     csv_path, png_path = out / "stress.csv", out / "stress.png"
     _write_stress_csv(centres, speeds, peaks, csv_path)
-    _plot_stress(centres, speeds, peaks, png_path, f"{site.name}, {train.name}: peak vertical compressive stress")
+    _plot_stress(centres, speeds, peaks, png_path, f"{site.name}, {train.name}: peak vertical compressive stress",
+                 (passages[0].surface_y, passages[0].surface_z))
     return {"site": site.name, "train": train.name, "influence_share": INFLUENCE, "speeds": rows,
             "csv": str(csv_path), "plot": str(png_path)}
 
@@ -176,14 +179,19 @@ def _plot_ground(p: GroundPassage, s: GroundSummary, path: Path, title: str) -> 
     plt.close(fig)
 
 
-def _plot_stress(centres, speeds, peaks, path: Path, title: str) -> None:
+def _plot_stress(centres, speeds, peaks, path: Path, title: str, surface) -> None:
+    from matplotlib.tri import Triangulation
+
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(speeds), figsize=(4 * len(speeds), 4.5), squeeze=False)
     near = (centres[:, 0] <= 15) & (centres[:, 1] <= 10)
+    tri = Triangulation(centres[near, 0], centres[near, 1])
+    # No contours across the air beside an embankment: drop triangles above the ground.
+    mid = centres[near][tri.triangles].mean(axis=1)
+    tri.set_mask(mid[:, 1] < np.interp(mid[:, 0], *surface))
     top = max(float(peak[near].max()) for peak in peaks) / 1e3
     for ax, v, peak in zip(axes[0], speeds, peaks):
-        art = ax.tricontourf(centres[near, 0], centres[near, 1], peak[near] / 1e3, levels=np.linspace(0, top, 15),
-                             cmap="magma_r", extend="max")
+        art = ax.tricontourf(tri, peak[near] / 1e3, levels=np.linspace(0, top, 15), cmap="magma_r", extend="max")
         ax.invert_yaxis()
         ax.set_title(f"{ms_to_kmh(v):.0f} km/h")
         ax.set_xlabel("y from centreline (m)")

@@ -99,6 +99,10 @@ def test_run_refuses_a_bad_scenario_with_one_line(tmp_path, capsys):
     (["soil", "kingston-site1-fem25d", "--freqs", "5", "--receivers", "0.5"], "receivers must lie beside the loaded footprint"),
     (["soil", "textbook", "--freqs", "5", "--receivers", "5"], "subgrade type is not fem25d"),
     (["greens", "textbook"], "subgrade type is not fem25d"),
+    (["ground", "kingston-site1", "--train", "acela", "--speed", "193"], "subgrade type is not fem25d; the ground field"),
+    (["ground", "kingston-site1-fem25d", "--train", "acela", "--speed", "193,-5"], "--speed '193,-5': speeds must be > 0 km/h"),
+    (["stress", "kingston-site1-fem25d", "--train", "acela", "--speeds", "18,x"], "--speeds '18,x': expected numbers"),
+    (["stress", "kingston-site1-fem25d", "--train", "maglev", "--speeds", "18"], "maglev: not a train file"),
 ])
 def test_bad_input_exits_2_with_one_line(capsys, argv, message):
     code, out, err = run(capsys, *argv)

@@ -101,3 +101,100 @@ def test_arrival_times_and_the_cone_they_imply():
     # A front bent forward (subsonic ground) is no cone.
     ahead = np.exp(-(((x[:, None] - 0.3 * y[None, :]) / width) ** 2))
     assert not summarise(_passage(ahead, x, y, v), footprint=1.5).cone
+
+
+@pytest.mark.slow
+def test_ground_under_the_track_moves_with_the_ballast(tmp_path):
+    # Two routes to the same ground motion under a moving axle: the track's own
+    # frequency-domain solution (ballast displacement, through the reduced compliance table
+    # and the Bloch sum) and the section driven by the subgrade forces (direct solves,
+    # k = 0 only), averaged over the footprint across the track.
+    from fmu_track.fem25d.subgrade import Fem25dSubgrade
+    from fmu_track.fourier import time_from_spectrum
+    from fmu_track.ground import ground_passage
+    from fmu_track.moving_load import unit_load_spectrum
+    from fmu_track.rail import Rail
+    from fmu_track.support import SupportChain
+    from fmu_track.track import Track
+
+    soil = Soil(2 * 100.0**2 * 1900 * 1.3, 0.3, 1900.0, 0.04)
+    spec = MeshSpec(half_width=20, depth=10, max_frequency=15, absorbing_thickness=20, fine_width=10)
+    d = 0.6
+    ground = Fem25dSubgrade((Layer(0, 10, soil),), (), spec, 1.5, d, d, cache_dir=str(tmp_path))
+    track = Track(Rail(2.1e11, 3.04e-5, 60.0), d, SupportChain(1.5e8, 3e4, 150.0, 1.5e8, 5e4, 400.0, ground))
+    speed, load = 40.0, 1e5
+    passage = ground_passage(track, [0.0], [load], speed, executor=None)
+    under = passage.surface_y <= ground.footprint_length
+    fe = passage.surface[:, under].mean(axis=1)  # over the footprint, at x = -v t
+    n, dt = 4096, 0.002
+    omega = 2 * np.pi * np.fft.fftfreq(n, dt)
+    t0 = -2.0
+    rail = unit_load_spectrum(track, np.array([0.0]), omega, speed)[0] * load * np.exp(1j * omega * t0)
+    ballast = time_from_spectrum(rail * track.support.responses(omega, omega / speed)["ballast"], dt).real
+    t = t0 + np.arange(n) * dt
+    expected = np.interp(-passage.x / speed, t, ballast)
+    assert np.abs(fe - expected).max() < 0.03 * expected.max(), (fe.max(), expected.max())
+
+
+SMALL_SITE = """
+name = "small-embankment"
+[rail]
+youngs_modulus = 2.1e11
+second_moment = 3.04e-5
+mass_per_length = 60.0
+loss_factor = 0.02
+[pad]
+stiffness = 1.5e8
+damping = 3.0e4
+[sleeper]
+mass = 150.0
+spacing = 0.6
+footprint_length = 1.3
+footprint_width = 0.25
+[ballast]
+stiffness = 1.5e8
+damping = 5.0e4
+mass = 400.0
+[subgrade]
+type = "fem25d"
+half_width = 20.0
+depth = 10.0
+max_frequency = 12.0
+absorbing_thickness = 20.0
+[[subgrade.layer]]
+bottom = 2.0
+youngs_modulus = 4.0e7
+poisson_ratio = 0.35
+density = 1900.0
+damping_ratio = 0.05
+[[subgrade.layer]]
+bottom = 10.0
+youngs_modulus = 1.2e8
+poisson_ratio = 0.3
+density = 2000.0
+damping_ratio = 0.03
+[[subgrade.block]]
+vertices = [[3.0, 0.0], [40.0, 0.0], [40.0, 2.0], [6.0, 2.0]]
+air = true
+"""
+
+
+@pytest.mark.slow
+def test_ground_and_stress_commands_write_their_results(tmp_path, monkeypatch, capsys):
+    import json
+
+    from cosim.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "site.toml").write_text(SMALL_SITE)
+    assert main(["ground", "site.toml", "--train", "regional", "--speed", "100", "--out", "g", "--json"]) == 0
+    ground = json.loads(capsys.readouterr().out)["speeds"][0]
+    assert ground["speed_kmh"] == pytest.approx(100.0) and ground["peak_surface_displacement_mm"] > 0
+    for key in ("field_csv", "arrival_csv", "plot"):
+        assert (tmp_path / ground[key]).stat().st_size > 0
+    assert main(["stress", "site.toml", "--train", "regional", "--speeds", "50,150", "--out", "s", "--json"]) == 0
+    stress = json.loads(capsys.readouterr().out)
+    assert [round(r["speed_kmh"]) for r in stress["speeds"]] == [50, 150]
+    assert all(r["peak_stress_kpa"] > 0 and r["influence_area_m2"] > 0 for r in stress["speeds"])
+    header = (tmp_path / stress["csv"]).read_text().splitlines()[0]
+    assert header == "y_m,z_m,stress_50kmh_kpa,stress_150kmh_kpa"
