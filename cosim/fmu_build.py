@@ -49,7 +49,7 @@ def track_kernel(site: Site, step: float, supports: bool, cache: Path = CACHE) -
     them for exactly these inputs (the key hashes the whole track and every setting)."""
     track = site.track()
     # v2: kernels carry ground that couples the supports, and judge the tail after the load.
-    key = _digest("kernel-v2", track, step, supports)
+    key = _digest("kernel-v3", track, step, supports)
     path = Path(cache) / f"kernel-{key}.npz"
     if path.exists():
         try:

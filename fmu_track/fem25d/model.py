@@ -13,6 +13,13 @@ from .element import quad_matrices
 from .mesh import Mesh
 
 
+def factorize(matrix: sp.spmatrix):
+    """Sparse LU of a dynamic stiffness.  Its pattern is symmetric, so the minimum-degree
+    ordering of A^T + A fills less than SuperLU's default column ordering: on Kingston
+    site 1 a third less fill and 1.6 times faster (docs/benchmarks.md)."""
+    return splu(sp.csc_matrix(matrix), permc_spec="MMD_AT_PLUS_A")
+
+
 @dataclass(frozen=True)
 class Model:
     mesh: Mesh
@@ -36,7 +43,7 @@ class Model:
         if omega < 0:
             raise ValueError("solve at omega >= 0; negative frequencies follow by conjugation")
         b = self.load if rhs is None else rhs
-        return splu(self.dynamic_stiffness(xi, omega)).solve(b.astype(complex))
+        return factorize(self.dynamic_stiffness(xi, omega)).solve(b.astype(complex))
 
     def footprint_compliance(self, xi: float, omega: float) -> complex:
         """Vertical displacement averaged over the footprint (weighted as the load) for a

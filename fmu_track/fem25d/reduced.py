@@ -18,9 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as la
-from scipy.sparse.linalg import splu
 
-from .model import Model
+from .model import Model, factorize
 
 
 @dataclass(frozen=True)
@@ -57,20 +56,54 @@ def _flip(model: Model) -> np.ndarray:
     return np.where(model.free % 3 == 0, -1.0, 1.0)
 
 
-def _append(basis: list[np.ndarray], v: np.ndarray) -> np.ndarray | None:
-    """Orthonormalise v against the basis (twice, classical Gram-Schmidt) and append it;
-    returns the new unit vector, or None if v adds no new direction."""
-    norm0 = np.linalg.norm(v)
-    if basis:
-        q = np.column_stack(basis)
+class _Basis:
+    """Orthonormal columns in one growing array, with A V and M V kept for every column and
+    the projections of the residual estimate grown block by block as columns arrive: each
+    shift then costs work in its new columns only."""
+
+    def __init__(self, a, m, f: np.ndarray, flip: np.ndarray):
+        self.a, self.m, self.f, self.flip = a, m, f, flip
+        self.v = np.empty((f.size, 32), dtype=complex)
+        self.count = 0
+        self.done = 0  # columns already in the projections below
+        self.av = self.mv = np.empty((f.size, 0), dtype=complex)
+        self.blocks = {name: np.empty((0, 0), dtype=complex) for name in ("a_r", "m_r", "g_aa", "g_am", "g_mm")}
+
+    def append(self, v: np.ndarray) -> np.ndarray | None:
+        """Orthonormalise v against the basis (twice, classical Gram-Schmidt) and append it;
+        returns the new unit vector, or None if v adds no new direction."""
+        norm0 = np.linalg.norm(v)
+        q = self.v[:, :self.count]
         for _ in range(2):
-            v = v - q @ (q.conj().T @ v)
-    norm = np.linalg.norm(v)
-    if norm <= 1e-10 * norm0:
-        return None
-    v = v / norm
-    basis.append(v)
-    return v
+            v = v - q @ (v.conj() @ q).conj()  # q^H v without copying q
+        norm = np.linalg.norm(v)
+        if norm <= 1e-10 * norm0:
+            return None
+        if self.count == self.v.shape[1]:
+            self.v = np.concatenate([self.v, np.empty_like(self.v)], axis=1)
+        self.v[:, self.count] = v / norm
+        self.count += 1
+        return self.v[:, self.count - 1]
+
+    def project(self) -> dict:
+        """V^T R A V, V^T R M V, the Gram matrices (A V)^H (A V), (A V)^H (M V), (M V)^H (M V)
+        and the products with f, for the columns so far."""
+        old, k = self.done, self.count
+        new = self.v[:, old:k]
+        self.av = np.concatenate([self.av, self.a @ new], axis=1)
+        self.mv = np.concatenate([self.mv, self.m @ new], axis=1)
+        v, av, mv, flip = self.v[:, :k], self.av, self.mv, self.flip[:, None]
+        pairs = {"a_r": (v, flip * av, False), "m_r": (v, flip * mv, False), "g_aa": (av, av, True),
+                 "g_am": (av, mv, True), "g_mm": (mv, mv, True)}
+        for name, (left, right, conj) in pairs.items():
+            lt = left.conj().T if conj else left.T
+            grown = np.empty((k, k), dtype=complex)
+            grown[:old, :old] = self.blocks[name]
+            grown[:, old:] = lt @ right[:, old:]
+            grown[old:, :old] = lt[old:] @ right[:, :old]
+            self.blocks[name] = grown
+        self.done = k
+        return dict(self.blocks, b_r=v.T @ self.f, h_a=av.conj().T @ self.f, h_m=mv.conj().T @ self.f)
 
 
 def _quadratic(y: np.ndarray, g: np.ndarray) -> np.ndarray:
@@ -78,40 +111,59 @@ def _quadratic(y: np.ndarray, g: np.ndarray) -> np.ndarray:
     return np.einsum("in,ij,jn->n", y.conj(), g, y)
 
 
+def _moments(basis: "_Basis", lu, m, q, count: int):
+    """Up to `count` further moments (D^-1 M)^k q at the shift of `lu`; returns the last
+    vector added (q itself if none was)."""
+    for _ in range(count):
+        if q is None:
+            break
+        nxt = basis.append(lu.solve(m @ q))
+        if nxt is None:
+            break
+        q = nxt
+    return q
+
+
 def reduce_wavenumber(model: Model, xi: float, omega_max: float, tol: float = 1e-3, moments: int = 10,
-                      train: int = 400, max_shifts: int = 16) -> ReducedSweep:
+                      train: int = 400, max_shifts: int = 16, reuse: float = 0.25) -> ReducedSweep:
     """Build the reduced model of one wavenumber for 0 <= omega <= omega_max.
 
-    The next shift goes where the relative residual ||D V y - f|| / ||f|| over `train`
-    frequencies is largest; enrichment stops once it changes the compliance nowhere on
-    the grid by more than `tol` of its largest value.
+    The next enrichment goes where the relative residual ||D V y - f|| / ||f|| over
+    `train` frequencies is largest: `moments` more moments at the factorised shift
+    nearest to it if that lies within `reuse` * omega_max, else at a new shift there;
+    enrichment stops once it changes the compliance nowhere on the grid by more than
+    `tol` of its largest value.  (At Kingston's longest waves reuse cut the
+    factorisations from 8 to 3, docs/benchmarks.md.)
     """
     a = (model.k0 + (1j * xi) * model.k1 + xi**2 * model.k2).tocsc()
     m = model.m
     f = model.load.astype(complex)
     flip = _flip(model)
     grid = np.linspace(0.0, omega_max, train)
-    basis: list[np.ndarray] = []
+    basis = _Basis(a, m, f, flip)
     shifts: list[float] = []
     sigma = 0.5 * omega_max
     norm_f = np.linalg.norm(f)
     previous = None
+    factors: dict[float, tuple] = {}  # shift -> (its LU, the last moment solved there)
     while True:
         # Rational Arnoldi: each moment is solved from the orthonormalised previous one.
-        lu = splu((a - sigma**2 * m).tocsc())
-        q = _append(basis, lu.solve(f))
-        for _ in range(moments - 1):
-            if q is None:
-                break
-            q = _append(basis, lu.solve(m @ q))
-        shifts.append(sigma)
-        v = np.column_stack(basis)
-        av, mv = a @ v, m @ v
-        a_r = v.T @ (flip[:, None] * av)
-        m_r = v.T @ (flip[:, None] * mv)
-        b_r = v.T @ f
-        g_aa, g_am, g_mm = av.conj().T @ av, av.conj().T @ mv, mv.conj().T @ mv
-        h_a, h_m = av.conj().T @ f, mv.conj().T @ f
+        # A factorisation costs about twenty solves, so next to a shift already factorised
+        # its sequence of moments is continued instead.
+        before = basis.count
+        near = min(factors, key=lambda s: abs(s - sigma), default=None)
+        if near is not None and abs(near - sigma) <= reuse * omega_max:
+            lu, q = factors[near]
+            q = _moments(basis, lu, m, q, moments)
+        if basis.count == before:  # nothing near, or the sequence there is spent
+            lu = factorize(a - sigma**2 * m)
+            q = _moments(basis, lu, m, basis.append(lu.solve(f)), moments - 1)
+            shifts.append(sigma)
+            near = sigma
+        factors[near] = (lu, q)
+        p = basis.project()
+        a_r, m_r, b_r = p["a_r"], p["m_r"], p["b_r"]
+        g_aa, g_am, g_mm, h_a, h_m = p["g_aa"], p["g_am"], p["g_mm"], p["h_a"], p["h_m"]
         # All training frequencies at once through the eigenvectors of the reduced pencil.
         lam, phi = la.eig(a_r, m_r)
         phi = phi / np.sqrt(np.einsum("ij,ik,kj->j", phi, m_r, phi))

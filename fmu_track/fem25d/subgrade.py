@@ -28,7 +28,7 @@ from .model import assemble
 from .reduced import ReducedSweep
 from .table import ComplianceTable, build_table, wavenumber_grid
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: moments continued at nearby shifts (reduced.py)
 # Bloch harmonics of the coupled level on each side; the terms fall off as k^-3.
 HARMONICS = 12
 # Hz: below this the hysteretic loss of the ground's impedance fades out (causality).

@@ -9,10 +9,9 @@ wavenumber grid is refined where the guided waves of the section propagate, betw
 omega / c_max and omega / c_min, where the integrand has its ridges.
 """
 import numpy as np
-from scipy.sparse.linalg import splu
 
 from .mesh import build_mesh
-from .model import assemble
+from .model import assemble, factorize
 from .subgrade import Fem25dSubgrade
 
 
@@ -50,7 +49,7 @@ def surface_receptance(sub: Fem25dSubgrade, freqs_hz, receivers_y, x: float = 0.
         xi = wavenumbers_for(w, speeds, sub.footprint_length)
         values = np.empty((xi.size, y.size), dtype=complex)
         for j, k in enumerate(xi):
-            u = splu(model.dynamic_stiffness(k, w)).solve(model.load.astype(complex))
+            u = factorize(model.dynamic_stiffness(k, w)).solve(model.load.astype(complex))
             values[j] = np.interp(y, top_y, u[dof].real) + 1j * np.interp(y, top_y, u[dof].imag)
         footprint = np.sinc(xi * sub.footprint_width / (2 * np.pi))
         out[i] = np.trapezoid(values * (footprint * np.cos(xi * x))[:, None], xi, axis=0) / np.pi
