@@ -19,3 +19,15 @@ def test_kingston_deflections(site, train, kmh, field_mm, _):
     else:
         # Spring subgrade: no soil speed effect yet (issue 3 brings it); 20% is its reach.
         assert abs(error) < 0.20
+
+
+def test_the_calibration_grid_replaces_pad_and_ballast_on_both_sites():
+    from cosim.validation import kingston_rows, pad_ballast_grid
+
+    soft = kingston_rows("kingston-site1", "kingston-site2", pad=100e6, ballast=50e6)
+    stiff = kingston_rows("kingston-site1", "kingston-site2", pad=350e6, ballast=200e6)
+    packaged = kingston_rows("kingston-site1", "kingston-site2")
+    assert all(a["ours_mm"] > p["ours_mm"] > b["ours_mm"] for a, p, b in zip(soft, packaged, stiff))
+    grid = pad_ballast_grid("kingston-site1", "kingston-site2", pads=[100e6, 350e6], ballasts=[50e6])
+    assert [g["pad_mn_per_m"] for g in grid] == [100, 350]
+    assert all(g["largest_error_percent"] >= g["mean_error_percent"] > 0 for g in grid)
