@@ -281,7 +281,7 @@ def cmd_soil(args) -> None:
     if min(freqs) <= 0:
         raise InputError(f"--freqs '{args.freqs}': frequencies must be > 0 Hz")
     x = _numbers(args.x, "--x")[0]
-    u = surface_receptance(sub, freqs, receivers, x, progress=lambda it: progress(it, "frequencies"))
+    u = surface_receptance(sub, freqs, receivers, x, progress=lambda it: progress(it, "frequencies"), executor=args.executor)
     payload = {"site": site.name, "x_m": x, "frequencies_hz": freqs, "receivers_m": receivers,
                "displacement_real_m_per_n": u.real.tolist(), "displacement_imag_m_per_n": u.imag.tolist(),
                "magnitude_m_per_n": np.abs(u).tolist()}
@@ -380,6 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     so.add_argument("--x", default="0", help="distance along the track from the load, m (default 0)")
     so.add_argument("--out", help="CSV file to write")
     so.add_argument("--plot", help="PNG file to write")
+    so.add_argument("--executor", default="local", help="local (default) or the address of a Dask scheduler")
     so.set_defaults(run=cmd_soil)
 
     gr = sub.add_parser("ground", help="ground-surface field and wave-front arrival times around a passing train (2.5D sites)")

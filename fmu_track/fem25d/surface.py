@@ -11,7 +11,9 @@ omega / c_max and omega / c_min, where the integrand has its ridges.
 import numpy as np
 
 from .mesh import build_mesh
-from .model import assemble, factorize
+from .executors import executor_for, set_worker_model
+from .model import assemble
+from .section import solve_point
 from .subgrade import Fem25dSubgrade
 
 
@@ -24,10 +26,12 @@ def wavenumbers_for(omega: float, speeds: list[float], footprint: float, points:
     return np.unique(np.concatenate([coarse, ridge]))
 
 
-def surface_receptance(sub: Fem25dSubgrade, freqs_hz, receivers_y, x: float = 0.0, progress=lambda it: it) -> np.ndarray:
+def surface_receptance(sub: Fem25dSubgrade, freqs_hz, receivers_y, x: float = 0.0, progress=lambda it: it,
+                       executor: str | None = "local") -> np.ndarray:
     """Vertical ground-surface displacement (complex, m/N, downward) at lateral distances
     `receivers_y` (m from the centreline) and along-track offset `x` (m), per unit harmonic
-    force under each rail, shape (n_freqs, n_receivers)."""
+    force under each rail, shape (n_freqs, n_receivers).  The solves run on `executor`
+    (local processes by default, a Dask scheduler's address, or None: here)."""
     y = np.asarray(receivers_y, float)
     # Under the loaded footprint the response is the sleeper's near field, made of
     # wavenumbers far beyond what the mesh resolves; beside it they decay as e^{-xi (y - b)}.
@@ -44,14 +48,20 @@ def surface_receptance(sub: Fem25dSubgrade, freqs_hz, receivers_y, x: float = 0.
     dof = np.searchsorted(model.free, 3 * top + 2)
     speeds = [s.shear_wave_speed for s in mesh.soils]
     out = np.empty((len(freqs_hz), y.size), dtype=complex)
-    for i, f in enumerate(progress(list(freqs_hz))):
-        w = 2 * np.pi * f
-        xi = wavenumbers_for(w, speeds, sub.footprint_length)
-        values = np.empty((xi.size, y.size), dtype=complex)
-        for j, k in enumerate(xi):
-            u = factorize(model.dynamic_stiffness(k, w)).solve(model.load.astype(complex))
-            values[j] = np.interp(y, top_y, u[dof].real) + 1j * np.interp(y, top_y, u[dof].imag)
-        footprint = np.sinc(xi * sub.footprint_width / (2 * np.pi))
-        out[i] = np.trapezoid(values * (footprint * np.cos(xi * x))[:, None], xi, axis=0) / np.pi
+    if executor is None:
+        set_worker_model(model)
+    pool = None if executor is None else executor_for(model, executor)
+    try:
+        for i, f in enumerate(progress(list(freqs_hz))):
+            w = 2 * np.pi * f
+            xi = wavenumbers_for(w, speeds, sub.footprint_length)
+            points = [(float(k), w) for k in xi]
+            fields = map(solve_point, points) if pool is None else pool.map(solve_point, points)
+            values = np.array([np.interp(y, top_y, u[dof].real) + 1j * np.interp(y, top_y, u[dof].imag) for u in fields])
+            footprint = np.sinc(xi * sub.footprint_width / (2 * np.pi))
+            out[i] = np.trapezoid(values * (footprint * np.cos(xi * x))[:, None], xi, axis=0) / np.pi
+    finally:
+        if pool is not None:
+            pool.shutdown()
     return out
 
