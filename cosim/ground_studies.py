@@ -166,8 +166,10 @@ def _plot_ground(p: GroundPassage, s: GroundSummary, path: Path, title: str) -> 
     top.set_title(title)
     # Arrival times over the plan: the front reaches (x, y) at x / v + tau(y).
     x = np.linspace(-20, 20, 81)
-    yy = s.arrival_y[s.arrival_y <= 40]
-    t = x[None, :] / p.speed + s.arrival[s.arrival_y <= 40][:, None]
+    # Short of the absorbing layers, whose edge bends the last few metres of the front.
+    keep = s.arrival_y <= min(40.0, 0.9 * p.surface_y.max())
+    yy = s.arrival_y[keep]
+    t = x[None, :] / p.speed + s.arrival[keep][:, None]
     lines = bottom.contour(x, yy, t, levels=12, colors="k", linewidths=0.8)
     bottom.clabel(lines, fmt="%.2f", fontsize=7)
     cone = f"cone, waves at {s.cone_wave_speed:.0f} m/s" if s.cone else "no cone"

@@ -12,13 +12,14 @@ with U the 2.5D response to the unit footprint load; the field is steady in the 
 the loads, u(x, t) = u(x - v t).  U(xi, xi v) is smooth along the line omega = xi v
 (it meets each guided mode once, at a peak as wide as the soil's damping), so it is
 solved on a logarithmic grid and interpolated linearly, while A, which oscillates with
-the length of the train, is sampled finely: the integral is exact for U piecewise linear.
+the length of the train, is sampled finely, and the product is integrated on the fine
+samples.
 """
 from dataclasses import dataclass
 
 import numpy as np
 
-from .executors import executor_for
+from .executors import executor_for, set_worker_model
 from .section import Section, solve_point
 
 # Points per decade of the logarithmic solve grid, and its span below the top wavenumber.
@@ -47,8 +48,6 @@ def solve_moving(section: Section, speed: float, xi: np.ndarray, executor: str |
     """U(xi, xi v) at every grid wavenumber, the solves spread over `executor` (None: here)."""
     points = [(float(k), float(k * speed)) for k in xi]
     if executor is None:
-        from .executors import set_worker_model
-
         set_worker_model(section.model)
         fields = list(progress(map(solve_point, points), len(points)))
     else:
@@ -72,7 +71,7 @@ def snapshot_weights(xi: np.ndarray, forcing, x: np.ndarray, period: float) -> n
     """
     step = 2 * np.pi / period
     fine = np.unique(np.concatenate([np.arange(0.0, xi[-1], step), xi]))
-    trap = np.gradient(fine) if fine.size > 1 else np.ones(1)
+    trap = np.gradient(fine)  # trapezoidal weights on the uneven samples
     trap[0], trap[-1] = 0.5 * (fine[1] - fine[0]), 0.5 * (fine[-1] - fine[-2])
     a = forcing(fine) * trap / np.pi
     # Hat functions of the solve grid at the fine points.
