@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fmu_track.ground import GroundPassage, ground_passage
+from fmu_track.ground import GroundPassage, ground_passage, section_pool
 from fmu_track.site import Site
 from vehicle_models.train import Train
 
@@ -63,8 +63,12 @@ def run_ground(site: Site, train: Train, speeds, out: Path, executor: str | None
     """Surface field and arrival times at each speed (m/s), CSV and PNG under `out`."""
     out = Path(out)
     results = []
-    for speed in speeds:
-        passage = ground_passage(site.track(), train.axle_positions(), train.wheel_loads(), speed, executor)
+    pool = section_pool(site.support.subgrade, executor)
+    try:
+        passages = [ground_passage(site.track(), train.axle_positions(), train.wheel_loads(), v, pool) for v in speeds]
+    finally:
+        pool.shutdown()
+    for speed, passage in zip(speeds, passages):
         summary = summarise(passage, site.support.subgrade.footprint_length)
         kmh = f"{ms_to_kmh(speed):.0f}"
         files = {"field_csv": out / f"ground-{kmh}kmh.csv", "arrival_csv": out / f"arrival-{kmh}kmh.csv",
@@ -80,7 +84,11 @@ def run_stress(site: Site, train: Train, speeds, out: Path, executor: str | None
     """Peak vertical compressive stress over the passage in the cross-section at each
     speed (m/s), CSV and one PNG with a panel per speed under `out`."""
     out = Path(out)
-    passages = [ground_passage(site.track(), train.axle_positions(), train.wheel_loads(), v, executor) for v in speeds]
+    pool = section_pool(site.support.subgrade, executor)
+    try:
+        passages = [ground_passage(site.track(), train.axle_positions(), train.wheel_loads(), v, pool) for v in speeds]
+    finally:
+        pool.shutdown()
     peaks = [p.peak_stress() for p in passages]
     centres = passages[0].centres
     areas = _element_areas(site)

@@ -12,10 +12,12 @@ A(xi) = (v / d) Q_0(xi v) s(xi) (fmu_track.fem25d.moving).
 """
 import sys
 import time
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
 
+from .fem25d.executors import executor_for
 from .fem25d.mesh import build_mesh
 from .fem25d.model import assemble
 from .fem25d.moving import snapshot_weights, solve_grid, solve_moving
@@ -79,10 +81,18 @@ class GroundPassage:
         return self.vertical_stress.max(axis=0)
 
 
-def ground_passage(track: Track, axle_offsets, wheel_loads, speed: float, executor: str | None = "local",
+def section_pool(sub: Fem25dSubgrade, executor: str | None = "local") -> Executor:
+    """A pool whose workers hold the section of `sub`, for passages at several speeds
+    (starting one costs seconds); the caller shuts it down."""
+    return executor_for(assemble(build_mesh(list(sub.layers), sub.footprint_length, sub.spec, sub.blocks)), executor)
+
+
+def ground_passage(track: Track, axle_offsets, wheel_loads, speed: float, executor: str | Executor | None = "local",
                    log=sys.stderr) -> GroundPassage:
     """The section's field under the train at `speed` (m/s): one solve per wavenumber of
-    the grid up to the section's band (table band / v, at most the table's xi_max)."""
+    the grid up to the section's band (table band / v, at most the table's xi_max), on
+    `executor` (see fmu_track.fem25d.moving.solve_moving; `section_pool` opens one pool for
+    several speeds)."""
     sub = track.support.subgrade
     if not isinstance(sub, Fem25dSubgrade):
         raise ValueError("the ground around the train needs a 2.5D subgrade ([subgrade] type = \"fem25d\")")

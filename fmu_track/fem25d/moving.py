@@ -15,6 +15,7 @@ solved on a logarithmic grid and interpolated linearly, while A, which oscillate
 the length of the train, is sampled finely, and the product is integrated on the fine
 samples.
 """
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,13 +44,17 @@ def solve_grid(xi_max: float, per_decade: int = PER_DECADE) -> np.ndarray:
     return np.concatenate([[0.0], np.geomspace(xi_max * 10**-DECADES, xi_max, count)])
 
 
-def solve_moving(section: Section, speed: float, xi: np.ndarray, executor: str | None = "local",
+def solve_moving(section: Section, speed: float, xi: np.ndarray, executor: str | Executor | None = "local",
                  progress=lambda it, n: it) -> MovingSolution:
-    """U(xi, xi v) at every grid wavenumber, the solves spread over `executor` (None: here)."""
+    """U(xi, xi v) at every grid wavenumber, the solves spread over `executor`: a name for
+    fmu_track.fem25d.executors.executor_for, a pool already holding this section's model
+    (left open, for studies over several speeds), or None (here)."""
     points = [(float(k), float(k * speed)) for k in xi]
     if executor is None:
         set_worker_model(section.model)
         fields = list(progress(map(solve_point, points), len(points)))
+    elif isinstance(executor, Executor):
+        fields = list(progress(executor.map(solve_point, points), len(points)))
     else:
         pool = executor_for(section.model, executor)
         try:
