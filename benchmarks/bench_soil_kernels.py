@@ -16,7 +16,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from fmu_track.convolution import Convolution  # noqa: E402
+from fmu_track.convolution import held_force_response  # noqa: E402
 from fmu_track.kernel import build_kernel  # noqa: E402
 from fmu_track.moving_load import moving_loads  # noqa: E402
 from fmu_track.site import load_site  # noqa: E402
@@ -42,12 +42,8 @@ def main():
           f"tail {kernel.tail_fraction:.2g}, precursor {kernel.acausal_fraction:.2g}")
     for speed in (float(v) for v in args.speeds.split(",")):
         steps = 2 * kernel.lags + int(2 * track.spacing / (speed * dt))
-        conv = Convolution(kernel, 1)
-        u = np.empty(steps)
-        for n in range(steps):
-            conv.push([1e5], [speed * (n + 0.5) * dt])
-            u[n] = conv.response("displacement", [speed * (n + 1) * dt])[0]
-        t = (np.arange(steps) + 1) * dt
+        t, u = held_force_response(kernel, lambda t, v=speed: np.array([v * t]), [1e5], steps)
+        u = u[:, 0]
         steady = slice(kernel.lags, None)
         ref = moving_loads(track, [0.0], [1e5], speed).at(speed * t[steady], t[steady])
         print(f"  {speed:g} m/s: peak {1e3 * u[steady].max():.3f} mm against {1e3 * ref.max():.3f} mm "

@@ -247,13 +247,21 @@ def cmd_demo(args) -> None:
     _emit(args, summary, _run_text(summary) + f"\nscenario: {scenario} (edit it and rerun with trackfmu run)")
 
 
-def cmd_greens(args) -> None:
-    from fmu_track.fem25d.subgrade import Fem25dSubgrade, load_or_build
+def _fem25d_site(name: str, why: str):
+    """The site, if its subgrade is the 2.5D section; `why` ends the message otherwise."""
+    from fmu_track.fem25d.subgrade import Fem25dSubgrade
 
-    site = load_site(args.site)
+    site = load_site(name)
+    if not isinstance(site.support.subgrade, Fem25dSubgrade):
+        raise InputError(f"{name}: subgrade type is not fem25d; {why}")
+    return site
+
+
+def cmd_greens(args) -> None:
+    from fmu_track.fem25d.subgrade import load_or_build
+
+    site = _fem25d_site(args.site, "there is no 2.5D table to build")
     sub = site.support.subgrade
-    if not isinstance(sub, Fem25dSubgrade):
-        raise InputError(f"{args.site}: subgrade type is not fem25d; there is no 2.5D table to build")
     start = time.perf_counter()
     table = load_or_build(sub, args.executor)
     wall = time.perf_counter() - start
@@ -269,13 +277,10 @@ def cmd_greens(args) -> None:
 
 
 def cmd_soil(args) -> None:
-    from fmu_track.fem25d.subgrade import Fem25dSubgrade
     from fmu_track.fem25d.surface import surface_receptance
 
-    site = load_site(args.site)
+    site = _fem25d_site(args.site, "the ground surface is not modelled")
     sub = site.support.subgrade
-    if not isinstance(sub, Fem25dSubgrade):
-        raise InputError(f"{args.site}: subgrade type is not fem25d; the ground surface is not modelled")
     freqs = _numbers(args.freqs, "--freqs")
     receivers = _numbers(args.receivers, "--receivers")
     if min(freqs) <= 0:
@@ -297,13 +302,6 @@ def cmd_soil(args) -> None:
     _emit(args, payload, "\n".join(lines))
 
 
-def _fem25d_site(name: str, what: str):
-    from fmu_track.fem25d.subgrade import Fem25dSubgrade
-
-    site = load_site(name)
-    if not isinstance(site.support.subgrade, Fem25dSubgrade):
-        raise InputError(f"{name}: subgrade type is not fem25d; {what} needs the 2.5D cross-section")
-    return site
 
 
 def _speed_list(text: str, option: str) -> list[float]:
@@ -316,7 +314,7 @@ def _speed_list(text: str, option: str) -> list[float]:
 def cmd_ground(args) -> None:
     from .ground_studies import run_ground
 
-    site = _fem25d_site(args.site, "the ground field")
+    site = _fem25d_site(args.site, "the ground field needs the 2.5D cross-section")
     train = load_train(args.train)
     payload = run_ground(site, train, _speed_list(args.speed, "--speed"), Path(args.out), args.executor)
     lines = [f"ground surface around the {train.name} on {site.name} (files under {args.out}):"]
@@ -330,7 +328,7 @@ def cmd_ground(args) -> None:
 def cmd_stress(args) -> None:
     from .ground_studies import run_stress
 
-    site = _fem25d_site(args.site, "the subgrade stress")
+    site = _fem25d_site(args.site, "the subgrade stress needs the 2.5D cross-section")
     train = load_train(args.train)
     payload = run_stress(site, train, _speed_list(args.speeds, "--speeds"), Path(args.out), args.executor)
     lines = [f"peak vertical compressive stress in the subgrade of {site.name} under the {train.name} "

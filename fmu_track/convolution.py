@@ -137,6 +137,19 @@ class Convolution:
         return i % k.phases.size, s - i
 
 
+def held_force_response(kernel, position, forces, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rail displacement under each wheel at the end of each of `steps` steps, the wheels
+    at position(t) (m, an array per time) and their constant forces (N) held at each
+    step's mid-point position: the plain time-domain answer for loads moving along any
+    speed history.  Returns the times (s) and the displacements (steps, wheels)."""
+    conv = Convolution(kernel, len(forces))
+    out = np.empty((steps, len(forces)))
+    for n in range(steps):
+        conv.push(forces, position((n + 0.5) * kernel.dt))
+        out[n] = conv.response("displacement", position((n + 1) * kernel.dt))
+    return (np.arange(steps) + 1) * kernel.dt, out
+
+
 def _sum_numpy(tables, which, ahead, x, hx, hf, hp, hw, head, rows, lo, inv_step, out) -> None:
     """out[q] += the convolution sum of table which[q], ahead[q] steps ahead, at receivers x,
     from the newest `rows` steps of the history columns head .. head + rows."""

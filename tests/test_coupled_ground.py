@@ -85,7 +85,7 @@ def test_the_coupled_soft_section_follows_the_moving_load_and_carries_its_raylei
     hysteretic damping is not causal: the kernels drop a precursor of 2.8e-3 of their energy,
     and at 30 and 60 m/s the time domain lands 2.7 and 1.4 % above the frequency domain
     (docs/site-format.md); the bound is 3 %, the model's, not the 1 % of a causal track."""
-    from fmu_track.convolution import Convolution
+    from fmu_track.convolution import held_force_response
     from fmu_track.kernel import build_kernel
     from fmu_track.moving_load import moving_loads
 
@@ -101,12 +101,7 @@ def test_the_coupled_soft_section_follows_the_moving_load_and_carries_its_raylei
     assert 60 < 19.52 / arrival < 110
     for speed in (30.0, 60.0):
         steps = 2 * kernel.lags + int(2 * track.spacing / (speed * dt))
-        conv = Convolution(kernel, 1)
-        u = np.empty(steps)
-        for n in range(steps):
-            conv.push([1e5], [speed * (n + 0.5) * dt])
-            u[n] = conv.response("displacement", [speed * (n + 1) * dt])[0]
-        t = (np.arange(steps) + 1) * dt
+        t, u = held_force_response(kernel, lambda t, v=speed: np.array([v * t]), [1e5], steps)
         steady = slice(kernel.lags, None)
         ref = moving_loads(track, [0.0], [1e5], speed).at(speed * t[steady], t[steady])
-        assert np.abs(u[steady] - ref).max() < 0.03 * ref.max()
+        assert np.abs(u[steady, 0] - ref).max() < 0.03 * ref.max()

@@ -3,7 +3,7 @@ moving-load solution of the core (an independent method: Floquet closed form, eq
 import numpy as np
 import pytest
 
-from fmu_track.convolution import Convolution
+from fmu_track.convolution import Convolution, held_force_response
 from fmu_track.kernel import build_kernel
 from fmu_track.moving_load import moving_loads
 from fmu_track.site import load_site
@@ -19,17 +19,6 @@ def track():
 @pytest.fixture(scope="module")
 def kernel(track):
     return build_kernel(track, DT, phases=8, reach=10.0)
-
-
-def run(kernel, position, forces, steps):
-    """Under-wheel rail displacement at the end of each step, forces held at the step's
-    mid-point position; position(t) gives the wheels' positions (m) at time t."""
-    conv = Convolution(kernel, len(forces))
-    out = np.empty((steps, len(forces)))
-    for n in range(steps):
-        conv.push(forces, position((n + 0.5) * kernel.dt))
-        out[n] = conv.response("displacement", position((n + 1) * kernel.dt))
-    return (np.arange(steps) + 1) * kernel.dt, out
 
 
 def test_kernel_keeps_the_static_compliance_and_meets_the_tail_criterion(kernel, track):
@@ -62,7 +51,7 @@ def test_constant_moving_load_matches_the_frequency_domain(kernel, track, speed)
     """Within 1 % in peak and history, up to the critical speed (130 m/s on this track)."""
     load = 1e5
     steps = 2 * kernel.lags + int(2 * track.spacing / (speed * DT))
-    t, u = run(kernel, lambda t: np.array([speed * t]), [load], steps)
+    t, u = held_force_response(kernel, lambda t: np.array([speed * t]), [load], steps)
     steady = slice(kernel.lags, None)  # the kernel forgets the start after `lags` steps
     ref = moving_loads(track, [0.0], [load], speed).at(speed * t[steady], t[steady])
     assert abs(u[steady, 0].max() / ref.max() - 1) < 0.01
@@ -72,7 +61,7 @@ def test_constant_moving_load_matches_the_frequency_domain(kernel, track, speed)
 def test_two_axles_of_a_bogie_match_the_frequency_domain(kernel, track):
     speed, axle = 60.0, 2.849
     steps = 2 * kernel.lags + int(2 * track.spacing / (speed * DT))
-    t, u = run(kernel, lambda t: np.array([speed * t, speed * t - axle]), [1e5, 8e4], steps)
+    t, u = held_force_response(kernel, lambda t: np.array([speed * t, speed * t - axle]), [1e5, 8e4], steps)
     steady = slice(kernel.lags, None)
     ref = moving_loads(track, [0.0, axle], [1e5, 8e4], speed)
     for j, lag in enumerate((0.0, axle)):
@@ -85,7 +74,7 @@ def test_slow_speed_ramp_follows_the_frequency_domain_at_the_instantaneous_speed
     changes by 0.4 m/s, so the deflection is the steady one at the current speed."""
     v0, a = 20.0, 8.0
     steps = int(round(3.0 / DT))
-    t, u = run(kernel, lambda t: np.array([v0 * t + a * t**2 / 2]), [1e5], steps)
+    t, u = held_force_response(kernel, lambda t: np.array([v0 * t + a * t**2 / 2]), [1e5], steps)
     for v in (30.0, 40.0):
         n = int(round((v - v0) / a / DT))
         window = slice(n - int(track.spacing / (v * DT)), n)
@@ -116,7 +105,7 @@ def test_kernels_of_the_soft_2p5d_section_meet_the_tail_criterion_and_follow_the
     assert kernel.memory > 0.1  # the soft ground remembers a load far longer than the ballast
     for speed in (30.0, 60.0):
         steps = 2 * kernel.lags + int(2 * track.spacing / (speed * dt))
-        t, u = run(kernel, lambda t, v=speed: np.array([v * t]), [1e5], steps)
+        t, u = held_force_response(kernel, lambda t, v=speed: np.array([v * t]), [1e5], steps)
         steady = slice(kernel.lags, None)
         ref = moving_loads(track, [0.0], [1e5], speed).at(speed * t[steady], t[steady])
         assert np.abs(u[steady, 0] - ref).max() < 0.03 * ref.max()
