@@ -14,12 +14,19 @@ is installed) and vectorised numpy, which the tests hold equal to rounding.  The
 imports nothing else from the package: the track FMU carries it alone, with the kernel
 tables (any object with the attributes of :class:`fmu_track.kernel.Kernel`).
 """
+import math
+
 import numpy as np
 
 try:
     import numba
 except ImportError:  # the FMU still runs, on the numpy sum
     numba = None
+
+
+# Wheel positions (m) this close to where the free response was computed count as the
+# same: a nanometre moves the kernel interpolation by about 1e-8 of a table cell.
+SAME_POSITION = 1e-9
 
 
 class Convolution:
@@ -38,11 +45,14 @@ class Convolution:
     True
     """
 
-    def __init__(self, kernel, n_sources: int, compiled: bool | None = None):
+    def __init__(self, kernel, n_sources: int, compiled: bool | None = None, multirate: bool | None = None):
         if compiled and numba is None:
             raise ImportError("the compiled convolution needs numba (pip install numba)")
         self.kernel = kernel
         self.compiled = numba is not None if compiled is None else bool(compiled)
+        self.multirate = self.compiled if multirate is None else bool(multirate)
+        if self.multirate and not self.compiled:
+            raise ValueError("the multirate tail runs in the compiled sum only (compiled=True, with numba)")
         names = list(kernel.tables)
         n_phase, n_offset, lags = kernel.tables[names[0]].shape
         self.lags = lags
@@ -63,12 +73,28 @@ class Convolution:
         self._sum = _sum_compiled if self.compiled else _sum_numpy
         self._lo, self._inv_step = float(kernel.offsets[0]), kernel.phases.size / kernel.spacing
         self._wanted = {}  # (table, steps ahead) lists seen, as the loops' index arrays
+        # State of advance(): the last two positions, and whether (flag, then where) the
+        # last free displacement was computed, and its value.
+        self._past = np.zeros((2, n_sources))
+        self._free_state = np.zeros(1 + n_sources)
+        self._free = np.zeros(n_sources)
+        self._u = np.zeros(n_sources)
+        self._state = np.zeros(2, dtype=np.int64)  # head and steps, for the compiled step
+        # The multirate levels come from the displacement, the table every step sums; a
+        # table they would sum less accurately is summed at full rate.
+        levels = multirate_levels(kernel.tables["displacement"]) if self.multirate else []
+        self._tail = _Tail(self._tables, levels, n_sources)
+        self._tail_tables = {self._index[name] for name in names if levels and _tail_fits(kernel.tables[name], levels)}
+        self.levels = levels
+        self._no_levels = np.zeros((6, 0), dtype=np.int64)
+        self._advance_levels = self._tail.levels if self._index["displacement"] in self._tail_tables else self._no_levels
 
     def clear(self) -> None:
         """Forget every force recorded."""
         self.steps = 0
-        for buffer in (self._x, self._f, self._p, self._w):
+        for buffer in (self._x, self._f, self._p, self._w, self._past, self._free_state):
             buffer[:] = 0
+        self._tail.clear()
 
     def push(self, forces, positions) -> None:
         """Record the forces (N, downward) held over the coming step at `positions` (m)."""
@@ -79,6 +105,10 @@ class Convolution:
             buffer[:, h] = value
             buffer[:, h + self.lags] = value
         self.steps += 1
+        if self._tail.start.size:
+            t = self._tail
+            _push_compiled(x, np.asarray(forces, float), self.steps, t.levels, t.head, t.sums, t.x, t.f, t.p, t.w,
+                           self.kernel.spacing, self.kernel.phases.size)
 
     def response(self, name: str, receivers, ahead: int = 0) -> np.ndarray:
         """The `name` response at `receivers` (m) at the end of the newest step, or `ahead`
@@ -92,7 +122,7 @@ class Convolution:
         rows = min(self.steps, self.lags)
         out = np.zeros((len(wanted), x.size))
         if rows > 0:
-            self._call(x, self._x, self._f, self._p, self._w, self._head, rows, wanted, out)
+            self._call(x, self._x, self._f, self._p, self._w, self._head, rows, wanted, out, tail=True)
         return list(out)
 
     def newest(self, name: str, receivers) -> np.ndarray:
@@ -103,6 +133,48 @@ class Convolution:
         if self.steps > 0:
             self._call(x, self._x, self._f, self._p, self._w, self._head, 1, [(name, 0)], out)
         return out[0]
+
+    def start(self, before, positions, displacement, free) -> None:
+        """Begin a run of :meth:`advance`: the wheels were at `before` (m, shape (2, n), the
+        older first) in the two steps before `positions`; writes the displacement and the
+        free displacement there as :meth:`advance` does, without recording a force."""
+        self._past[:] = before
+        self._free_state[0] = 0.0
+        self._respond(np.asarray(positions, float), displacement, free)
+
+    def advance(self, forces, positions, displacement, free) -> None:
+        """The track's half of a Gauss-Seidel step, the vehicle first: record `forces` (N)
+        held over the coming step at `positions` (m); write into `displacement` the rail
+        displacement at `positions` at the end of the step, and into `free` the free
+        displacement (earlier forces only) at the end of the next step, where the wheels
+        will be, extrapolated from their last three positions (exact for constant
+        acceleration).  When the wheels are where the last free displacement was computed,
+        the displacement is that plus what the newest forces added: one full sum a step."""
+        if self.compiled:
+            f, x = np.asarray(forces, float), np.asarray(positions, float)
+            self._state[0], self._state[1] = self._head, self.steps
+            t = self._tail
+            _advance_compiled(self._tables, self._index["displacement"], f, x, self._x, self._f, self._p, self._w,
+                              self._state, self._lo, self._inv_step, self.kernel.spacing, self._past,
+                              self._free_state, self._free, SAME_POSITION, self._u, t.tables, t.levels,
+                              self._advance_levels, t.head, t.sums, t.x, t.f, t.p, t.w)
+            displacement[:], free[:] = self._u, self._free
+            self._head, self.steps = int(self._state[0]), int(self._state[1])
+            return
+        x = np.asarray(positions, float)
+        self.push(forces, x)
+        self._respond(x, displacement, free)
+
+    def _respond(self, x, displacement, free) -> None:
+        ahead_at = 3 * x - 3 * self._past[1] + self._past[0]
+        if self._free_state[0] and np.all(np.abs(x - self._free_state[1:]) <= SAME_POSITION):
+            displacement[:] = self._free + self.newest("displacement", self._free_state[1:])
+        else:
+            displacement[:] = self.response("displacement", x)
+        self._free[:] = self.response("displacement", ahead_at, ahead=1)
+        free[:] = self._free
+        self._past[0], self._past[1] = self._past[1], x
+        self._free_state[0], self._free_state[1:] = 1.0, ahead_at
 
     def one_step_compliance(self, receivers, sources) -> np.ndarray:
         """Rail displacement at `receivers` at the end of one step per newton held over it at
@@ -120,15 +192,28 @@ class Convolution:
             out[:, j] = column[0]
         return out
 
-    def _call(self, x, hx, hf, hp, hw, head, rows, wanted, out) -> None:
-        key = tuple(wanted)
+    def _call(self, x, hx, hf, hp, hw, head, rows, wanted, out, tail: bool = False) -> None:
+        key = (tuple(wanted), tail)
         if key not in self._wanted:
             ahead = np.array([a for _, a in wanted], dtype=np.int64)
             if np.any(ahead < 0):
                 raise ValueError(f"steps ahead {ahead.tolist()}: must be >= 0")
-            self._wanted[key] = np.array([self._index[name] for name, _ in wanted], dtype=np.int64), ahead
-        which, ahead = self._wanted[key]
-        self._sum(self._tables, which, ahead, x, hx, hf, hp, hw, head, rows, self._lo, self._inv_step, out)
+            which = np.array([self._index[name] for name, _ in wanted], dtype=np.int64)
+            on = np.array([tail and int(w) in self._tail_tables for w in which], dtype=bool)
+            self._wanted[key] = [(which[part], ahead[part], np.flatnonzero(part)) for part in (~on, on)]
+        (which, ahead, rows_plain), (which_tail, ahead_tail, rows_tail) = self._wanted[key]
+        if rows_plain.size == len(wanted):
+            self._sum(self._tables, which, ahead, x, hx, hf, hp, hw, head, rows, self._lo, self._inv_step, out)
+            return
+        t = self._tail
+        part = np.zeros((rows_tail.size, x.size))
+        _multirate_compiled(self._tables, t.tables, which_tail, ahead_tail, x, hx, hf, hp, hw, head, self.steps,
+                            t.levels, t.head, t.x, t.f, t.p, t.w, self._lo, self._inv_step, part)
+        out[rows_tail] += part
+        if rows_plain.size:
+            part = np.zeros((rows_plain.size, x.size))
+            self._sum(self._tables, which, ahead, x, hx, hf, hp, hw, head, rows, self._lo, self._inv_step, part)
+            out[rows_plain] += part
 
     def _phase(self, x: np.ndarray):
         k = self.kernel
@@ -221,9 +306,223 @@ def _sum_loop(tables, which, ahead, x, hx, hf, hp, hw, head, rows, lo, inv_step,
                 out[q, r] += total
 
 
+# --- the multirate tail ---------------------------------------------------------------
+# Late in its memory a kernel changes slowly: there it is summed over blocks of B steps,
+# the block's forces added and its position averaged, against the kernel's mean over the
+# block's lags.  That mean is exact for a force constant over the block; what a varying
+# force misses is its covariance with the kernel inside the block, bounded by the
+# kernel's variance within the blocks.  A level (start lag, B) is used only beyond the
+# lag where that variance, summed over the rest of the kernel, is below
+# MULTIRATE_TOLERANCE of the energy of the kernel's strongest row.
+MULTIRATE_TOLERANCE = 1e-6
+BLOCK_SIZES = (4, 8, 16, 32, 64)
+
+
+def _tail_variance(table: np.ndarray, size: int) -> np.ndarray:
+    """For starts M = 0, size, 2 size, ..: the largest over the table's rows of the
+    variance of its lags within blocks of `size` from M on (the last block zero-padded)."""
+    rows = table.reshape(-1, table.shape[-1])
+    blocks = -(-rows.shape[1] // size)
+    padded = np.zeros((rows.shape[0], blocks * size))
+    padded[:, :rows.shape[1]] = rows
+    b = padded.reshape(rows.shape[0], blocks, size)
+    within = ((b - b.mean(axis=2, keepdims=True)) ** 2).sum(axis=2)
+    return np.cumsum(within[:, ::-1], axis=1)[:, ::-1].max(axis=0)
+
+
+def multirate_levels(table: np.ndarray, tolerance: float = MULTIRATE_TOLERANCE) -> list[tuple[int, int]]:
+    """The levels (start lag index, block size) that sum `table` (phases, offsets, lags)
+    with the fewest terms and keep the within-block variance below `tolerance`; [] when
+    no level pays."""
+    lags = table.shape[-1]
+    reference = float((table.reshape(-1, lags) ** 2).sum(axis=1).max())
+    candidates = []
+    for size in BLOCK_SIZES:
+        if 4 * size > lags:
+            break
+        below = np.flatnonzero(_tail_variance(table, size) <= tolerance * reference)
+        if below.size:
+            start = max(int(below[0]) * size, size)
+            if start + 2 * size <= lags:
+                candidates.append((start, size))
+    best, best_terms = [], lags
+    for mask in range(1, 2 ** len(candidates)):
+        chosen = [c for i, c in enumerate(candidates) if mask >> i & 1]
+        if any(b[0] < a[0] + b[1] for a, b in zip(chosen, chosen[1:])):
+            continue  # a level must start at least a block of its own after the one before
+        ends = [c[0] for c in chosen[1:]] + [lags]
+        terms = chosen[0][0] + sum(-(-(end - start) // size) for (start, size), end in zip(chosen, ends))
+        if terms < best_terms:
+            best, best_terms = chosen, terms
+    return best
+
+
+def _tail_fits(table: np.ndarray, levels, tolerance: float = MULTIRATE_TOLERANCE) -> bool:
+    """Whether the levels chosen for another table keep this one's error as small."""
+    lags = table.shape[-1]
+    reference = float((table.reshape(-1, lags) ** 2).sum(axis=1).max())
+    return all(_tail_variance(table, size)[-(-start // size):].max(initial=0.0) <= tolerance * reference
+               for start, size in levels)
+
+
+class _Tail:
+    """The block tables and block histories of the multirate levels, flattened so one
+    compiled loop serves them all: level l's block means for alignment r sit in columns
+    col[l] + r (blocks[l] + 1) .. of `tables`; its block history, newest first from
+    column ring[l] + head[l], in `x`, `f`, `p`, `w` (each value written twice, as the
+    step history is)."""
+
+    def __init__(self, stacked: np.ndarray, levels, n_sources: int):
+        lags = stacked.shape[-1] - 1
+        self.start = np.array([s for s, _ in levels], dtype=np.int64).reshape(-1)
+        self.size = np.array([b for _, b in levels], dtype=np.int64).reshape(-1)
+        self.blocks = -(-(lags - self.start) // self.size)
+        self.capacity = lags // self.size + 6
+        widths = self.size * (self.blocks + 1)
+        self.col = (np.cumsum(widths) - widths).astype(np.int64)
+        self.ring = (np.cumsum(2 * self.capacity) - 2 * self.capacity).astype(np.int64)
+        n_table, n_phase, n_offset1 = stacked.shape[:3]
+        # One zero column at the end: lags past the last block read it.
+        self.tables = np.zeros((n_table, n_phase, n_offset1, int(widths.sum()) + 1))
+        for level, (start, size) in enumerate(levels):
+            k = int(self.blocks[level])
+            padded = np.zeros(stacked.shape[:3] + (start + size + k * size,))
+            padded[..., :lags] = stacked[..., :lags]
+            for r in range(size):
+                mean = padded[..., start + r:start + r + k * size].reshape(stacked.shape[:3] + (k, size)).mean(axis=-1)
+                c = int(self.col[level]) + r * (k + 1)
+                self.tables[..., c:c + k] = mean
+        width = int((2 * self.capacity).sum())
+        self.x, self.f, self.w = (np.zeros((n_sources, width)) for _ in range(3))
+        self.p = np.zeros((n_sources, width), dtype=np.int64)
+        self.head = np.zeros(self.start.size, dtype=np.int64)
+        self.sums = np.zeros((2, self.start.size, n_sources))  # the open blocks' positions and forces
+        self.levels = np.array([self.start, self.size, self.blocks, self.col, self.ring, self.capacity], dtype=np.int64)
+
+    def clear(self) -> None:
+        for a in (self.x, self.f, self.p, self.w, self.head, self.sums):
+            a[:] = 0
+
+
+def _aligned(m, size, steps):
+    """The first history index from m on (>= 0) where a block of `size` begins: blocks are
+    aligned on the absolute step count, so (steps - index) is a multiple of size."""
+    m = max(m, 0)
+    return m + (steps - m) % size
+
+
+def _push_blocks(x, f, steps, levels, head, sums, bx, bf, bp, bw, spacing, n_phase) -> None:
+    """Add the step just recorded (the `steps`-th) to each level's open block, and close
+    the blocks it completes: their forces added, their positions averaged."""
+    cell = spacing / n_phase
+    for level in range(levels.shape[1]):
+        size, ring, capacity = levels[1, level], levels[4, level], levels[5, level]
+        for j in range(x.size):
+            sums[0, level, j] += x[j]
+            sums[1, level, j] += f[j]
+        if steps % size == 0:
+            h = (head[level] - 1) % capacity
+            head[level] = h
+            for j in range(x.size):
+                mean = sums[0, level, j] / size
+                s = (mean % spacing) / cell
+                i = math.floor(s)
+                for c in (ring + h, ring + h + capacity):
+                    bx[j, c], bf[j, c] = mean, sums[1, level, j]
+                    bp[j, c], bw[j, c] = i % n_phase, s - i
+                sums[0, level, j] = 0.0
+                sums[1, level, j] = 0.0
+
+
+def _sum_multirate(tables, coarse, which, ahead, x, hx, hf, hp, hw, head, steps, levels, bhead, bx, bf, bp, bw,
+                   lo, inv_step, out) -> None:
+    """out[q] += the sum of table which[q], ahead[q] steps ahead: the lags before the first
+    level at full rate (_sum_loop on the step history), each level's lags over its blocks
+    (_sum_loop on the block history and the block means)."""
+    lags = hx.shape[1] // 2
+    rows = min(steps, lags)
+    n_levels = levels.shape[1]
+    one, lag = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    for q in range(which.size):
+        one[0], a = which[q], ahead[q]
+        row = out[q:q + 1]
+        m = _aligned_compiled(levels[0, 0] - a, levels[1, 0], steps) if n_levels else rows
+        lag[0] = a
+        _sum_compiled(tables, one, lag, x, hx, hf, hp, hw, head, min(m, rows), lo, inv_step, row)
+        for level in range(n_levels):
+            if m >= steps:
+                break
+            start, size, blocks = levels[0, level], levels[1, level], levels[2, level]
+            col, ring, capacity = levels[3, level], levels[4, level], levels[5, level]
+            last = level + 1 == n_levels
+            following = steps if last else _aligned_compiled(levels[0, level + 1] - a, levels[1, level + 1], steps)
+            d = m + a - start
+            k0 = d // size
+            b0 = steps // size - (steps - m) // size
+            n = min((following - m) // size if not last else blocks, (steps - m) // size, blocks - k0, capacity - b0)
+            if n > 0:
+                lag[0] = col + (d % size) * (blocks + 1) + k0
+                _sum_compiled(coarse, one, lag, x, bx, bf, bp, bw, ring + bhead[level] + b0, n, lo, inv_step, row)
+            m = following
+
+
 # Reassociation lets the compiler keep the sums in registers.  The compiled loop is cached
 # on disk for the installed package only: a copy extracted to a fresh folder would only
 # litter the cache.
 _sum_compiled = None if numba is None else numba.njit(
     _sum_loop, boundscheck=False, nogil=True, fastmath={"reassoc", "contract"},
     cache=__name__ == "fmu_track.convolution")
+
+
+def _advance_loop(tables, table, forces, positions, hx, hf, hp, hw, state, lo, inv_step, spacing, past,
+                  free_state, free, same, displacement, coarse, levels, sum_levels, bhead, sums, bx, bf, bp,
+                  bw) -> None:
+    """Convolution.advance as one compiled call: the push, the reuse test and the two sums
+    (multirate over `sum_levels`, which may be none)."""
+    n, lags = positions.size, hx.shape[1] // 2
+    n_phase = tables.shape[1]
+    head = (state[0] - 1) % lags
+    state[0], state[1] = head, state[1] + 1
+    cell = spacing / n_phase
+    for j in range(n):
+        s = (positions[j] % spacing) / cell
+        i = math.floor(s)
+        for c in (head, head + lags):
+            hx[j, c], hf[j, c] = positions[j], forces[j]
+            hp[j, c], hw[j, c] = i % n_phase, s - i
+    steps = state[1]
+    _push_compiled(positions, forces, steps, levels, bhead, sums, bx, bf, bp, bw, spacing, n_phase)
+    which = np.full(1, table, dtype=np.int64)
+    now, later = np.zeros(1, dtype=np.int64), np.ones(1, dtype=np.int64)
+    reuse = free_state[0] != 0.0
+    for j in range(n):
+        reuse = reuse and abs(positions[j] - free_state[1 + j]) <= same
+    out = np.zeros((1, n))
+    if reuse:
+        _sum_compiled(tables, which, now, free_state[1:], hx, hf, hp, hw, head, 1, lo, inv_step, out)
+        for j in range(n):
+            displacement[j] = free[j] + out[0, j]
+    else:
+        _multirate_compiled(tables, coarse, which, now, positions, hx, hf, hp, hw, head, steps, sum_levels, bhead,
+                            bx, bf, bp, bw, lo, inv_step, out)
+        displacement[:] = out[0]
+    ahead_at = 3 * positions - 3 * past[1] + past[0]
+    out[0] = 0.0
+    _multirate_compiled(tables, coarse, which, later, ahead_at, hx, hf, hp, hw, head, steps, sum_levels, bhead,
+                        bx, bf, bp, bw, lo, inv_step, out)
+    free[:] = out[0]
+    past[0] = past[1]
+    past[1] = positions
+    free_state[0] = 1.0
+    free_state[1:] = ahead_at
+
+
+if numba is None:
+    _aligned_compiled = _push_compiled = _multirate_compiled = None
+else:
+    _aligned_compiled, _push_compiled, _multirate_compiled = (
+        numba.njit(f, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")
+        for f in (_aligned, _push_blocks, _sum_multirate))
+
+_advance_compiled = None if numba is None else numba.njit(
+    _advance_loop, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")

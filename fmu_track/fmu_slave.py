@@ -18,9 +18,6 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
 HERE = Path(__file__).parent
-# Wheel positions (m) this close to where the free response was computed count as the
-# same: a nanometre moves the kernel interpolation by about 1e-8 of a table cell.
-SAME_POSITION = 1e-9
 WHEEL_VARIABLE = re.compile(r"^wheel\[(\d+)\]\.(\w+)$")
 
 
@@ -106,8 +103,8 @@ class TrackFmu(Fmi2Slave):
         self.kernel.tables.clear()  # the convolution holds its own (padded) copy: soil kernels are large
         self._stale = set()
         self._at = np.zeros(self.n)
+        self._bounds = (config["track_start"], config["track_end"])
         self._past = []  # the wheels' last three positions
-        self._free, self._free_at = None, None
         self._initialising = self._settled = False
         self.delay = 0  # steps the force inputs arrive late: 1 under a Jacobi master
         self._lead = 0  # steps from the newest force to the time of the rail outputs
@@ -193,7 +190,7 @@ class TrackFmu(Fmi2Slave):
         return False
 
     def _check(self, force, position) -> str | None:
-        start, end = self.config["track_start"], self.config["track_end"]
+        start, end = self._bounds
         bad_force = ~np.isfinite(force)
         outside = ~((position >= start) & (position <= end))
         if bad_force.any():
@@ -223,7 +220,6 @@ class TrackFmu(Fmi2Slave):
                     "or 1 (Jacobi master: every force arrives one step late)")
         self.delay = int(delay)
         self.conv.clear()
-        self._free, self._free_at = None, None
         dt = self.kernel.dt
         if np.any(force != 0):
             # The static loads have been moving at preload_speed for the whole memory: the
@@ -236,35 +232,24 @@ class TrackFmu(Fmi2Slave):
         return None
 
     def _outputs(self, position, start: bool = False):
-        # The free displacement is wanted where each wheel will be at the end of the
-        # vehicle's next step: extrapolated from its last positions (exact for constant
-        # acceleration).
-        x0, x1, x2 = self._past[-2:] + [position]
+        u, free = self.wheel["rail_displacement"], self.wheel["rail_free_displacement"]
         if self.delay:
             # Under a Jacobi master the newest force ends where the step begins (at t = 0,
             # a step before it): the rail outputs are those of the step's start, and the
-            # free displacement leaves out the two forces still to come.  The first step
-            # brings the positions of t = 0 again.
+            # free displacement, where each wheel will be at the end of the vehicle's next
+            # step (extrapolated from its last positions, exact for constant acceleration),
+            # leaves out the two forces still to come.  The first step brings the
+            # positions of t = 0 again.
+            x0, x1, x2 = self._past[-2:] + [position.copy()]
             if not start:
                 self._past = [x0, x1, x2]
             self._lead = 1 if start else 0
             ahead_at = 3 * x2 - 3 * x1 + x0 if start else 6 * x2 - 8 * x1 + 3 * x0
-            u = self.conv.response("displacement", position, self._lead)
-            free = self.conv.response("displacement", ahead_at, ahead=2)
-        else:
-            self._past = [x0, x1, x2]
-            ahead_at = 3 * x2 - 3 * x1 + x0
-            if self._free_at is not None and np.all(np.abs(position - self._free_at) <= SAME_POSITION):
-                # The wheels are where the last free response was computed: the
-                # displacement now is that response plus what the newest forces added.
-                u = self._free + self.conv.newest("displacement", self._free_at)
-            else:
-                u = self.conv.response("displacement", position)
-            free = self._free = self.conv.response("displacement", ahead_at, ahead=1)
-            self._free_at = ahead_at
-        self.wheel["rail_displacement"][:] = u
-        self.wheel["rail_free_displacement"][:] = free
-        self._at = position
+            u[:] = self.conv.response("displacement", position, self._lead)
+            free[:] = self.conv.response("displacement", ahead_at, ahead=2)
+        elif start:
+            self.conv.start(self._past, position, u, free)
+        self._at[:] = position
         self._stale = {"velocity", "rail", "sleepers"}
 
     def _refresh(self, group: str) -> bool:
@@ -289,13 +274,20 @@ class TrackFmu(Fmi2Slave):
         if not (step_size > 0 and abs(step_size - dt) <= 1e-9 * dt):
             return self._fail(f"communication step {step_size!r} s: this track FMU was built for steps of "
                               f"exactly {dt!r} s (its kernels hold the force over one step)")
-        force, position = self.wheel["force"].copy(), self.wheel["position"].copy()
-        problem = self._check(force, position)
-        if problem:
-            return self._fail(f"t = {current_time:.6g} s: {problem}")
-        return self._guarded(f"t = {current_time:.6g} s", self._step, force, position)
+        force, position = self.wheel["force"], self.wheel["position"]
+        # One quick test on the path every step takes; _check finds what is wrong.
+        x = position.tolist()
+        if not (all(map(math.isfinite, force.tolist())) and min(x) >= self._bounds[0] and max(x) <= self._bounds[1]):
+            return self._fail(f"t = {current_time:.6g} s: {self._check(force, position)}")
+        try:
+            return self._step(force, position)
+        except Exception as error:
+            return self._fail(f"t = {current_time:.6g} s: {type(error).__name__}: {error}")
 
     def _step(self, force, position) -> bool:
-        self.conv.push(force, position)
+        if self.delay:
+            self.conv.push(force, position)
+        else:
+            self.conv.advance(force, position, self.wheel["rail_displacement"], self.wheel["rail_free_displacement"])
         self._outputs(position)
         return True

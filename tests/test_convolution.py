@@ -1,5 +1,6 @@
-"""The convolution sum: the numpy sum against the definition written out term by term, and
-the compiled loop against the numpy sum."""
+"""The convolution sum: the numpy sum against the definition written out term by term, the
+compiled loop against the numpy sum, the compiled Gauss-Seidel step against the same step
+made of pushes and sums, and the multirate tail against the plain sum."""
 import numpy as np
 import pytest
 
@@ -57,7 +58,7 @@ def test_the_compiled_loop_equals_the_numpy_sum(kernel):
     pytest.importorskip("numba")
     rng = np.random.default_rng(8)
     x, f = history(kernel, 2 * kernel.lags + 5, rng)
-    plain, compiled = Convolution(kernel, 3, compiled=False), Convolution(kernel, 3, compiled=True)
+    plain, compiled = Convolution(kernel, 3, compiled=False), Convolution(kernel, 3, compiled=True, multirate=False)
     receivers = np.concatenate([x[-1], x[-1, :1] + [2.9, -2.9, 3.5, -40.0]])
     wanted = [("displacement", 0), ("velocity", 0), ("displacement", 1), ("displacement", kernel.lags + 1)]
     for n in range(x.shape[0]):
@@ -75,3 +76,63 @@ def test_a_negative_lead_is_refused(kernel):
     conv.push([1.0], [0.0])
     with pytest.raises(ValueError, match="steps ahead"):
         conv.response("displacement", [0.0], ahead=-1)
+
+
+def wheels_run(kernel, conv, steps, rng):
+    """Four wheels accelerating through the bay under forces with 60 and 180 Hz parts and
+    white noise, stepped with advance(); returns the displacements and free displacements
+    (steps, 4) and the last positions."""
+    t = (np.arange(steps) + 1) * kernel.dt
+    x = 0.5 + np.array([0.0, -2.5, -14.0, -16.5])[None, :] + (40 * t + 15 * t ** 2)[:, None]
+    force = 1e5 * (1 + 0.2 * np.sin(2 * np.pi * 60 * t)[:, None] + 0.1 * np.sin(2 * np.pi * 180 * t + 1)[:, None]
+                   + 0.05 * rng.standard_normal(x.shape))
+    u, free = np.zeros((steps, 4)), np.zeros((steps, 4))
+    before = np.stack([x[0] - 2 * 40 * kernel.dt, x[0] - 40 * kernel.dt])
+    conv.start(before, x[0], np.zeros(4), np.zeros(4))
+    for n in range(steps):
+        conv.advance(force[n], x[n], u[n], free[n])
+    return u, free, x[-1]
+
+
+def test_the_compiled_step_is_the_step_made_of_pushes_and_sums(kernel):
+    pytest.importorskip("numba")
+    runs = [wheels_run(kernel, Convolution(kernel, 4, compiled=c, multirate=False), 2 * kernel.lags + 9,
+                       np.random.default_rng(3)) for c in (False, True)]
+    for a, b in zip(runs[0][:2], runs[1][:2]):
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(a).max())
+
+
+def test_the_multirate_tail_keeps_the_plain_sum(kernel):
+    """Against the plain sum: the levels are in use, the displacements of a run with varying
+    speed and force stay within 1e-3 of the peak (measured: 3e-4 on the 1e-4 s Kingston
+    kernel), and a table the levels would not fit is summed at full rate, exactly."""
+    pytest.importorskip("numba")
+    tail, plain = Convolution(kernel, 4, multirate=True), Convolution(kernel, 4, multirate=False)
+    assert tail.levels, "the kernel should have a tail worth summing over blocks"
+    steps = 3 * kernel.lags
+    (u_tail, free_tail, x), (u_plain, free_plain, _) = (wheels_run(kernel, c, steps, np.random.default_rng(4))
+                                                       for c in (tail, plain))
+    peak = np.abs(u_plain).max()
+    assert np.abs(u_tail - u_plain).max() <= 1e-3 * peak
+    assert np.abs(free_tail - free_plain).max() <= 1e-3 * peak
+    wanted = [("velocity", 0), ("displacement", 2), ("displacement", kernel.lags + 1)]
+    for name, a, b in zip(wanted, tail.responses(x + 0.3, wanted), plain.responses(x + 0.3, wanted)):
+        exact = name[0] not in [n for n, t in zip(kernel.tables, range(9)) if t in tail._tail_tables]
+        scale = max(np.abs(b).max(), 1e-30)
+        assert np.abs(a - b).max() <= (1e-12 if exact else 1e-3) * scale, name
+
+
+def test_the_multirate_tail_is_exact_for_a_constant_force(kernel):
+    """A block's kernel mean is exact for a force constant over it: a load standing still for
+    the whole memory gives the static deflection to rounding, as the plain sum does."""
+    pytest.importorskip("numba")
+    conv = Convolution(kernel, 1, multirate=True)
+    assert conv.levels
+    for _ in range(kernel.lags + 5):
+        conv.push([1.0], [0.2])
+    plain = Convolution(kernel, 1, multirate=False)
+    for _ in range(kernel.lags + 5):
+        plain.push([1.0], [0.2])
+    receivers = [0.2, 1.0, -0.7]
+    assert np.allclose(conv.response("displacement", receivers), plain.response("displacement", receivers),
+                       rtol=1e-11, atol=0)

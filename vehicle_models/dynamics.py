@@ -311,6 +311,7 @@ class VehicleDynamics:
         self.dt, self.c_h, self.t0 = float(dt), float(c_h), float(t0)
         motion.speed_at(self.t0)
         self._r = _irregularity_function(irregularity)
+        self._now = None  # (wheel positions, irregularity) of the current time, from the last step
         self._offsets = vehicle.wheelset_offsets()
         self._m, self._c, self._k = matrices(vehicle)
         self._gravity = gravity_loads(vehicle)
@@ -437,7 +438,15 @@ class VehicleDynamics:
 
     def wheel_positions(self, t: float | None = None) -> np.ndarray:
         """Positions x (m) of wheels 1 to 4 at time t (default: the current time)."""
+        if t is None and self._now is not None:
+            return self._now[0].copy()
         return self.motion.position(self.time if t is None else t) + self._offsets
+
+    def irregularity_now(self) -> np.ndarray:
+        """The irregularity r (m, downward) under wheels 1 to 4 at the current time."""
+        if self._now is not None:
+            return self._now[1].copy()
+        return self._irregularity(self.wheel_positions())
 
     def _irregularity(self, x: np.ndarray) -> np.ndarray:
         if self._r is None:
@@ -445,7 +454,7 @@ class VehicleDynamics:
         r = np.asarray(self._r(x), dtype=float)
         if r.shape != (N_WHEELS,):
             r = np.broadcast_to(r, (N_WHEELS,)) if r.ndim == 0 else r
-        if r.shape != (N_WHEELS,) or not np.all(np.isfinite(r)):
+        if r.shape != (N_WHEELS,) or not all(map(math.isfinite, r.tolist())):
             raise VehicleError(f"irregularity at x = {x.tolist()} m gave {r!r}: must be 4 finite numbers (m)")
         return r
 
@@ -484,6 +493,7 @@ class VehicleDynamics:
             raise VehicleError(f"equilibrate at t = {self.time:g} s: a wheel leaves the rail (forces {p.tolist()} N)")
         self._q, self._qd, self._qdd = q, np.zeros(10), np.zeros(10)
         self._p, self._delta, self._u = p, delta, u.copy()
+        self._now = None
 
     def set_state(self, q, qd, rail_displacement) -> None:
         """Start from displacements q and velocities qd (10,) with the rail displaced by
@@ -499,6 +509,7 @@ class VehicleDynamics:
         load[WHEELSETS] -= 2 * p
         self._q, self._qd, self._qdd = q.copy(), qd.copy(), np.linalg.solve(self._m, load)
         self._p, self._delta, self._u = p, delta, u.copy()
+        self._now = None
 
     # --- the step --------------------------------------------------------------------
 
@@ -507,9 +518,14 @@ class VehicleDynamics:
         t_{n+1} due to earlier steps (m, downward); returns F^n = (P^n + P^{n+1}) / 2 (N per
         wheel), the force the track holds over [t_n, t_{n+1}) at the positions of t_n.  A
         step that fails leaves the state as it was."""
-        free = _wheel_vector(rail_free, "rail_free")
+        free = rail_free
+        # The quick test first: the step is taken every communication step.
+        if not (type(free) is np.ndarray and free.shape == (N_WHEELS,) and free.dtype == float
+                and all(map(math.isfinite, free.tolist()))):
+            free = _wheel_vector(rail_free, "rail_free")
         t_next = self.t0 + (self._steps + 1) * self.dt
-        r_next = self._irregularity(self.wheel_positions(t_next))
+        x_next = self.motion.position(t_next) + self._offsets
+        r_next = self._irregularity(x_next)
         h = self.dt
         if advance is not None and self.compiled:
             converged, q, qd, qdd, p, delta, u, held = advance(
@@ -519,6 +535,7 @@ class VehicleDynamics:
             if converged:  # else the numpy step below, with its fallback
                 self._q, self._qd, self._qdd, self._p, self._delta, self._u = q, qd, qdd, p, delta, u
                 self._steps += 1
+                self._now = (x_next, r_next)
                 return held
         increment = self._predict_gravity + self._predict @ np.concatenate([self._q, self._qd, self._qdd])
         # The compression at t_{n+1} if P^{n+1} were zero; the coupling takes it from there.
@@ -537,6 +554,7 @@ class VehicleDynamics:
         self._p, self._delta = p, delta
         self._u = free + self._compliance_matrix @ held
         self._steps += 1
+        self._now = (x_next, r_next)
         return held
 
 

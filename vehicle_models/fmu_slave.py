@@ -180,9 +180,8 @@ class VehicleFmu(Fmi2Slave):
         self._positions()
 
     def _positions(self):
-        x = self.dynamics.wheel_positions()
-        self.wheel["position"][:] = x
-        self.wheel["irregularity"][:] = self._roughness(x)
+        self.wheel["position"][:] = self.dynamics.wheel_positions()
+        self.wheel["irregularity"][:] = self.dynamics.irregularity_now()
 
     def _rail(self) -> np.ndarray:
         return self.wheel["rail_free_displacement"].copy()
@@ -229,10 +228,13 @@ class VehicleFmu(Fmi2Slave):
         if not (math.isfinite(step_size) and step_size > 0):
             return self._fail(f"communication step {step_size!r} s: must be a positive number of seconds")
         rail = self._rail()
-        if not np.all(np.isfinite(rail)):
+        if not all(map(math.isfinite, rail.tolist())):
             return self._fail(f"t = {current_time:.6g} s: rail_free_displacement inputs {rail.tolist()}: "
                               "must be finite numbers of metres")
-        return self._guarded(f"t = {current_time:.6g} s", self._step, current_time, step_size, rail)
+        try:
+            return self._step(current_time, step_size, rail)
+        except Exception as error:
+            return self._fail(f"t = {current_time:.6g} s: {type(error).__name__}: {error}")
 
     def _step(self, current_time, step_size, rail) -> bool:
         if self.values["input_delay"]:
