@@ -142,6 +142,11 @@ def _check(scenario: Scenario, units: dict) -> None:
         units[c.target[0]].vr(c.target[1], ("input", "parameter"))
     for r in scenario.record + scenario.contact_forces + scenario.rail_deflections:
         units[r[0]].vr(r[1], ())
+    for r in scenario.rail_inputs:
+        units[r.free[0]].vr(r.free[1], ("output",))
+        units[r.compliance[0]].vr(r.compliance[1], ("output", "parameter", "calculatedParameter"))
+        units[r.force[0]].vr(r.force[1], ("output",))
+        units[r.target[0]].vr(r.target[1], ("input",))
 
 
 class _Exchange:
@@ -161,6 +166,7 @@ class _Exchange:
         self.values = np.ctypeslib.as_array(self._read) if read_vrs else np.zeros(0)
         self.inputs = np.ctypeslib.as_array(self._write) if write_vrs else np.zeros(0)
         self.feeds = []  # (source exchange, source indices, input indices, scales)
+        self.forecasts = []  # _Forecast, after the feeds
 
     def _status(self, what: str, status: int) -> None:
         if status > fmi2Warning:
@@ -172,16 +178,56 @@ class _Exchange:
         if len(self.values):
             self._status("getReal", self._get(self.component, self._read_vr, len(self.values), self._read))
 
+    def connect(self, source: "_Exchange", at: np.ndarray, to: np.ndarray, scale: np.ndarray) -> None:
+        """Feed source.values[at] * scale into inputs[to] before every write."""
+        if np.all(scale == 1) and np.array_equal(to, np.arange(to[0], to[0] + to.size)):
+            # The common case, taken as it is into a contiguous run of inputs: one copy.
+            self.feeds.append((source, at, self.inputs[to[0]:to[0] + to.size], None))
+        else:
+            self.feeds.append((source, at, to, scale))
+
     def write(self) -> None:
         if len(self.inputs):
             for source, at, to, scale in self.feeds:
-                self.inputs[to] = source.values[at] * scale
+                if scale is None:
+                    np.take(source.values, at, out=to)
+                else:
+                    self.inputs[to] = source.values[at] * scale
+            for forecast in self.forecasts:
+                forecast.apply(self.inputs)
             self._status("setReal", self._set(self.component, self._write_vr, len(self.inputs), self._write))
 
     def step(self, t: float, h: float) -> None:
         status = self._step(self.component, t, h, fmi2True)
         if status > fmi2Warning:
             self._status(f"doStep at t = {t:.6g} s", status)
+
+
+class _Forecast:
+    """Rail inputs (scenario [[rail_input]]) of one vehicle from one track: before the
+    vehicle steps, the rail displacement under each wheel at the end of the step is the
+    track's free displacement plus its instantaneous compliance times the force the vehicle
+    will put on the rail over the step, forecast from its last two forces
+    (2 F_n-1 - F_n-2, exact for a force changing linearly)."""
+
+    def __init__(self, track: _Exchange, free_at, compliance_at, vehicle: _Exchange, force_at, to, scale):
+        self.track, self.vehicle = track, vehicle
+        self.free_at, self.compliance_at, self.force_at = free_at, compliance_at, force_at
+        self.to, self.scale = to, scale
+        self.last = None  # the force before the newest, once the run has started
+
+    def start(self) -> None:
+        self.last = self.vehicle.values[self.force_at].copy()
+
+    def apply(self, inputs) -> None:
+        force = self.vehicle.values[self.force_at]
+        if self.last is None:  # initialisation: the vehicle settles under its own force
+            coming = force
+        else:
+            coming = 2 * force - self.last
+            self.last = force.copy()
+        compliance = self.track.values[self.compliance_at]
+        inputs[self.to] = (self.track.values[self.free_at] + compliance * coming) * self.scale
 
 
 def run(scenario: Scenario, show_progress: bool = True) -> RunResult:
@@ -203,23 +249,40 @@ def _run(scenario: Scenario, units: dict, show_progress: bool) -> RunResult:
         reads[c.source[0]].append(c.source[1])
     for f, v in recorded:
         reads[f].append(v)
+    for r in scenario.rail_inputs:
+        for f, v in (r.free, r.compliance, r.force):
+            reads[f].append(v)
     reads = {n: list(dict.fromkeys(v)) for n, v in reads.items()}
-    writes = {n: list(dict.fromkeys(c.target[1] for c in scenario.connections if c.target[0] == n)) for n in units}
+    targets = [c.target for c in scenario.connections] + [r.target for r in scenario.rail_inputs]
+    writes = {n: list(dict.fromkeys(v for f, v in targets if f == n)) for n in units}
     io = {n: _Exchange(units[n], [units[n].vr(v, ()) for v in reads[n]], [units[n].vr(v, ()) for v in writes[n]])
           for n in units}
     for target in units:
         for source in units:
             links = [c for c in scenario.connections if c.target[0] == target and c.source[0] == source]
             if links:
-                io[target].feeds.append((io[source], np.array([reads[source].index(c.source[1]) for c in links]),
-                                         np.array([writes[target].index(c.target[1]) for c in links]),
-                                         np.array([c.scale for c in links], float)))
+                io[target].connect(io[source], np.array([reads[source].index(c.source[1]) for c in links]),
+                                   np.array([writes[target].index(c.target[1]) for c in links]),
+                                   np.array([c.scale for c in links], float))
+    forecasts = []
+    for pair in dict.fromkeys((r.free[0], r.target[0]) for r in scenario.rail_inputs):
+        group = [r for r in scenario.rail_inputs if (r.free[0], r.target[0]) == pair]
+        track, vehicle = pair
+        forecast = _Forecast(io[track], np.array([reads[track].index(r.free[1]) for r in group]),
+                             np.array([reads[track].index(r.compliance[1]) for r in group]), io[vehicle],
+                             np.array([reads[vehicle].index(r.force[1]) for r in group]),
+                             np.array([writes[vehicle].index(r.target[1]) for r in group]),
+                             np.array([r.scale for r in group], float))
+        io[vehicle].forecasts.append(forecast)
+        forecasts.append(forecast)
     record = [(io[f], np.array([k for k, (g, _) in enumerate(recorded) if g == f]),
                np.array([reads[f].index(v) for g, v in recorded if g == f])) for f in units]
     record = [r for r in record if r[1].size]
 
     steps = scenario.steps
-    out = np.empty((steps + 1, len(recorded)))
+    # Every value read is kept as read, one row a step per FMU; the recorded columns are
+    # picked out once at the end.
+    rows = [(exchange, np.empty((steps + 1, exchange.values.size)), columns, at) for exchange, columns, at in record]
     start = time.perf_counter()
     for entry in scenario.fmus:
         u = units[entry.name]
@@ -238,12 +301,14 @@ def _run(scenario: Scenario, units: dict, show_progress: bool) -> RunResult:
         io[name].write()
         units[name].call("exitInitializationMode", units[name].slave.exitInitializationMode)
         io[name].read()
+    for forecast in forecasts:
+        forecast.start()
 
-    def keep(row):
-        for exchange, columns, at in record:
-            row[columns] = exchange.values[at]
+    def keep(n):
+        for exchange, kept, _, _ in rows:
+            kept[n] = exchange.values
 
-    keep(out[0])
+    keep(0)
     h = scenario.step
     order = [io[name] for name in scenario.order]
     for n in progress(range(steps), f"{scenario.name}: co-simulation", show_progress):
@@ -260,6 +325,9 @@ def _run(scenario: Scenario, units: dict, show_progress: bool) -> RunResult:
                 unit.step(t, h)
             for unit in order:
                 unit.read()
-        keep(out[n + 1])
+        keep(n + 1)
     wall = time.perf_counter() - start
+    out = np.empty((steps + 1, len(recorded)))
+    for _, kept, columns, at in rows:
+        out[:, columns] = kept[:, at]
     return RunResult(scenario, np.arange(steps + 1) * scenario.step, names, out, wall)

@@ -9,7 +9,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
-TOP = {"name", "description", "step", "duration", "algorithm", "order", "fmu", "connection", "record", "summary", "output"}
+TOP = {"name", "description", "step", "duration", "algorithm", "order", "fmu", "connection", "rail_input", "record",
+       "summary", "output"}
 
 
 class ScenarioError(ValueError):
@@ -22,6 +23,21 @@ class Connection:
     parameter), multiplied by `scale` (for a partner that works in other units or signs)."""
 
     source: tuple[str, str]
+    target: tuple[str, str]
+    scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class RailInput:
+    """The rail displacement for a vehicle FMU that brings its own wheel-rail contact:
+    before each step `target` gets scale * (free + compliance * forecast), with `free` the
+    track's free displacement under the wheel at the end of the coming step, `compliance`
+    the track's instantaneous compliance and forecast = 2 F_n-1 - F_n-2 the vehicle's force
+    `force` for the coming step extrapolated from its last two."""
+
+    free: tuple[str, str]
+    compliance: tuple[str, str]
+    force: tuple[str, str]
     target: tuple[str, str]
     scale: float = 1.0
 
@@ -48,6 +64,7 @@ class Scenario:
     contact_forces: tuple[tuple[str, str], ...]
     rail_deflections: tuple[tuple[str, str], ...]
     output: Path
+    rail_inputs: tuple[RailInput, ...] = ()
 
     @property
     def steps(self) -> int:
@@ -124,10 +141,27 @@ def parse_scenario(data: dict, source: str, base: Path = Path(".")) -> Scenario:
         scale = _number(source, c, "scale", where, positive=False) if "scale" in c else 1.0
         connections.append(Connection(_reference(source, c["from"], where + "from", names),
                                       _reference(source, c["to"], where + "to", names), scale))
-    targets = [c.target for c in connections]
+    rail_inputs = []
+    for i, r in enumerate(data.get("rail_input", [])):
+        where = f"rail_input[{i + 1}]."
+        keys = ("from", "compliance", "force", "to")
+        if not isinstance(r, dict) or any(k not in r for k in keys):
+            raise ScenarioError(f"{source}: {where[:-1]} needs 'from', 'compliance', 'force' and 'to'")
+        extra = sorted(set(r) - set(keys) - {"scale"})
+        if extra:
+            _fail(source, where + extra[0], r[extra[0]], "unknown key; allowed: from, compliance, force, to, scale")
+        scale = _number(source, r, "scale", where, positive=False) if "scale" in r else 1.0
+        free, compliance, force, target = (_reference(source, r[k], where + k, names) for k in keys)
+        if algorithm != "gauss-seidel":
+            _fail(source, where + "to", r["to"], "a rail input forecasts the force of the step: gauss-seidel only")
+        if compliance[0] != free[0] or force[0] != target[0] or order.index(target[0]) > order.index(free[0]):
+            _fail(source, where + "to", r["to"], "'from' and 'compliance' must name the track FMU, 'force' and 'to' "
+                  "the vehicle FMU, and the vehicle must step before the track (order)")
+        rail_inputs.append(RailInput(free, compliance, force, target, scale))
+    targets = [c.target for c in connections] + [r.target for r in rail_inputs]
     for t in targets:
         if targets.count(t) > 1:
-            _fail(source, "connection", ".".join(t), "is the target of more than one connection")
+            _fail(source, "connection", ".".join(t), "is the target of more than one connection or rail input")
 
     def refs(table, key, where):
         values = table.get(key, [])
@@ -141,7 +175,7 @@ def parse_scenario(data: dict, source: str, base: Path = Path(".")) -> Scenario:
     return Scenario(name, data.get("description", ""), source, step, duration, algorithm, tuple(order),
                     tuple(fmus), tuple(connections), refs(record, "variables", "record."),
                     refs(summary, "contact_forces", "summary."), refs(summary, "rail_deflections", "summary."),
-                    Path(output))
+                    Path(output), tuple(rail_inputs))
 
 
 def load_scenario(path) -> Scenario:

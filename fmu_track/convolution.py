@@ -10,9 +10,12 @@ step-invariant kernel of :mod:`fmu_track.kernel`, interpolated linearly in the o
 in the source position within the bay.
 
 The sum has two implementations of the same arithmetic: a compiled loop (numba, when it
-is installed) and vectorised numpy, which the tests hold equal to rounding.  The module
-imports nothing else from the package: the track FMU carries it alone, with the kernel
-tables (any object with the attributes of :class:`fmu_track.kernel.Kernel`).
+is installed) and vectorised numpy, which the tests hold equal to rounding.  The compiled
+sum also has a multirate tail (see MULTIRATE_TOLERANCE below): late lags summed over
+blocks of steps, exact for forces constant over a block, and held by the tests to the
+plain sum under forces that are not.  The module imports nothing else from the package:
+the track FMU carries it alone, with the kernel tables (any object with the attributes of
+:class:`fmu_track.kernel.Kernel`).
 """
 import math
 
@@ -83,8 +86,8 @@ class Convolution:
         # The multirate levels come from the displacement, the table every step sums; a
         # table they would sum less accurately is summed at full rate.
         levels = multirate_levels(kernel.tables["displacement"]) if self.multirate else []
-        self._tail = _Tail(self._tables, levels, n_sources)
         self._tail_tables = {self._index[name] for name in names if levels and _tail_fits(kernel.tables[name], levels)}
+        self._tail = _Tail(self._tables, levels, n_sources, sorted(self._tail_tables))
         self.levels = levels
         self._no_levels = np.zeros((6, 0), dtype=np.int64)
         self._advance_levels = self._tail.levels if self._index["displacement"] in self._tail_tables else self._no_levels
@@ -199,7 +202,9 @@ class Convolution:
             if np.any(ahead < 0):
                 raise ValueError(f"steps ahead {ahead.tolist()}: must be >= 0")
             which = np.array([self._index[name] for name, _ in wanted], dtype=np.int64)
-            on = np.array([tail and int(w) in self._tail_tables for w in which], dtype=bool)
+            # Further ahead than the full-rate lags, the levels' tables do not reach: plain sum.
+            on = np.array([tail and int(w) in self._tail_tables and a <= self.levels[0][0]
+                           for w, a in zip(which, ahead)], dtype=bool)
             self._wanted[key] = [(which[part], ahead[part], np.flatnonzero(part)) for part in (~on, on)]
         (which, ahead, rows_plain), (which_tail, ahead_tail, rows_tail) = self._wanted[key]
         if rows_plain.size == len(wanted):
@@ -309,38 +314,41 @@ def _sum_loop(tables, which, ahead, x, hx, hf, hp, hw, head, rows, lo, inv_step,
 # --- the multirate tail ---------------------------------------------------------------
 # Late in its memory a kernel changes slowly: there it is summed over blocks of B steps,
 # the block's forces added and its position averaged, against the kernel's mean over the
-# block's lags.  That mean is exact for a force constant over the block; what a varying
-# force misses is its covariance with the kernel inside the block, bounded by the
-# kernel's variance within the blocks.  A level (start lag, B) is used only beyond the
-# lag where that variance, summed over the rest of the kernel, is below
-# MULTIRATE_TOLERANCE of the energy of the kernel's strongest row.
-MULTIRATE_TOLERANCE = 1e-6
+# block's lags.  That mean is exact for a force constant over the block.  A force that
+# varies by at most dF within each block misses at most dF times the kernel's absolute
+# deviation from its block means, summed over the blocks.  A level (start lag, B) is used
+# only beyond the lag where that deviation, summed over the rest of the kernel, is below
+# MULTIRATE_TOLERANCE of the absolute sum of the kernel's strongest row: the error is then
+# below that fraction of the response to a constant force of size dF.
+MULTIRATE_TOLERANCE = 1e-3
 BLOCK_SIZES = (4, 8, 16, 32, 64)
 
 
-def _tail_variance(table: np.ndarray, size: int) -> np.ndarray:
+def _tail_deviation(table: np.ndarray, size: int) -> np.ndarray:
     """For starts M = 0, size, 2 size, ..: the largest over the table's rows of the
-    variance of its lags within blocks of `size` from M on (the last block zero-padded)."""
+    absolute deviation of its lags from their block means, blocks of `size` from M on
+    (the last block zero-padded, as the kernel is zero beyond its lags), relative to the
+    largest absolute row sum."""
     rows = table.reshape(-1, table.shape[-1])
     blocks = -(-rows.shape[1] // size)
     padded = np.zeros((rows.shape[0], blocks * size))
     padded[:, :rows.shape[1]] = rows
     b = padded.reshape(rows.shape[0], blocks, size)
-    within = ((b - b.mean(axis=2, keepdims=True)) ** 2).sum(axis=2)
-    return np.cumsum(within[:, ::-1], axis=1)[:, ::-1].max(axis=0)
+    deviation = np.abs(b - b.mean(axis=2, keepdims=True)).sum(axis=2)
+    reference = np.abs(rows).sum(axis=1).max()
+    return np.cumsum(deviation[:, ::-1], axis=1)[:, ::-1].max(axis=0) / reference
 
 
 def multirate_levels(table: np.ndarray, tolerance: float = MULTIRATE_TOLERANCE) -> list[tuple[int, int]]:
     """The levels (start lag index, block size) that sum `table` (phases, offsets, lags)
-    with the fewest terms and keep the within-block variance below `tolerance`; [] when
-    no level pays."""
+    with the fewest terms and keep the deviation from the block means below `tolerance`;
+    [] when no level pays."""
     lags = table.shape[-1]
-    reference = float((table.reshape(-1, lags) ** 2).sum(axis=1).max())
     candidates = []
     for size in BLOCK_SIZES:
         if 4 * size > lags:
             break
-        below = np.flatnonzero(_tail_variance(table, size) <= tolerance * reference)
+        below = np.flatnonzero(_tail_deviation(table, size) <= tolerance)
         if below.size:
             start = max(int(below[0]) * size, size)
             if start + 2 * size <= lags:
@@ -359,9 +367,7 @@ def multirate_levels(table: np.ndarray, tolerance: float = MULTIRATE_TOLERANCE) 
 
 def _tail_fits(table: np.ndarray, levels, tolerance: float = MULTIRATE_TOLERANCE) -> bool:
     """Whether the levels chosen for another table keep this one's error as small."""
-    lags = table.shape[-1]
-    reference = float((table.reshape(-1, lags) ** 2).sum(axis=1).max())
-    return all(_tail_variance(table, size)[-(-start // size):].max(initial=0.0) <= tolerance * reference
+    return all(_tail_deviation(table, size)[-(-start // size):].max(initial=0.0) <= tolerance
                for start, size in levels)
 
 
@@ -372,11 +378,14 @@ class _Tail:
     column ring[l] + head[l], in `x`, `f`, `p`, `w` (each value written twice, as the
     step history is)."""
 
-    def __init__(self, stacked: np.ndarray, levels, n_sources: int):
+    def __init__(self, stacked: np.ndarray, levels, n_sources: int, filled=()):
         lags = stacked.shape[-1] - 1
         self.start = np.array([s for s, _ in levels], dtype=np.int64).reshape(-1)
         self.size = np.array([b for _, b in levels], dtype=np.int64).reshape(-1)
-        self.blocks = -(-(lags - self.start) // self.size)
+        # A level's blocks reach a block of the next level past that level's start (for
+        # responses at most start[0] steps ahead), the last level's to the kernel's end.
+        ends = np.append(self.start[1:] + self.size[1:], lags)
+        self.blocks = np.minimum(-(-(ends - self.start) // self.size) + 1, -(-(lags - self.start) // self.size))
         self.capacity = lags // self.size + 6
         widths = self.size * (self.blocks + 1)
         self.col = (np.cumsum(widths) - widths).astype(np.int64)
@@ -386,12 +395,17 @@ class _Tail:
         self.tables = np.zeros((n_table, n_phase, n_offset1, int(widths.sum()) + 1))
         for level, (start, size) in enumerate(levels):
             k = int(self.blocks[level])
-            padded = np.zeros(stacked.shape[:3] + (start + size + k * size,))
-            padded[..., :lags] = stacked[..., :lags]
-            for r in range(size):
-                mean = padded[..., start + r:start + r + k * size].reshape(stacked.shape[:3] + (k, size)).mean(axis=-1)
-                c = int(self.col[level]) + r * (k + 1)
-                self.tables[..., c:c + k] = mean
+            for t in filled:  # a table at a time: soil kernels are large
+                # The mean over the `size` lags from every lag on (a moving average, from
+                # a running sum); the block means of alignment r are every size-th of them.
+                padded = np.zeros(stacked.shape[1:3] + (1 + (k + 1) * size,))
+                n = min(lags - start, (k + 1) * size)
+                padded[..., 1:1 + n] = stacked[t, ..., start:start + n]
+                running = np.cumsum(padded, axis=-1)
+                mean = (running[..., size:] - running[..., :-size]) / size
+                c = int(self.col[level])
+                columns = self.tables[t, ..., c:c + size * (k + 1)].reshape(stacked.shape[1:3] + (size, k + 1))
+                columns[..., :k] = mean[..., :k * size].reshape(stacked.shape[1:3] + (k, size)).swapaxes(-1, -2)
         width = int((2 * self.capacity).sum())
         self.x, self.f, self.w = (np.zeros((n_sources, width)) for _ in range(3))
         self.p = np.zeros((n_sources, width), dtype=np.int64)

@@ -11,6 +11,7 @@ from cosim.coupling import vehicle_on_track, write_scenario
 from cosim.fmu_build import build_track_fmu, build_vehicle_fmu, track_kernel
 from cosim.master import run
 from cosim.scenario import ScenarioError, load_scenario, parse_scenario
+from cosim.studies import kmh_to_ms
 from fmu_track.convolution import Convolution
 from fmu_track.fmu_interface import Sensors
 from fmu_track.moving_load import moving_loads
@@ -177,6 +178,29 @@ def test_cosimulated_deflection_matches_the_frequency_domain_moving_load(smooth_
     assert abs(u.mean() / want.mean() - 1) < 0.01
 
 
+def test_a_vehicle_with_its_own_contact_couples_through_the_rail_input(fmus):
+    """A vehicle FMU from elsewhere brings its own contact and knows nothing of the track.
+    Our vehicle stands in for one: no track compliance, and the master's [[rail_input]]
+    hands it the free displacement plus the compliance times its forecast force.  Under a
+    harmonic roughness it must give the peak contact force of our implicit coupling within
+    1 % (measured 0.07 %), and past the start every wheel's force within 5 % of the dynamic
+    range (measured 2 %: the vehicle's side of the loop is now explicit)."""
+    folder, track, vehicle = fmus
+    forces = {}
+    for rail_input in (False, True):
+        text = vehicle_on_track(f"rail-input-{rail_input}", track.path, vehicle, folder / f"ri{rail_input}",
+                                kmh_to_ms(193.0), 20.0, 0.3, rail_input=rail_input)
+        text = text.replace("[fmu.vehicle.parameters]", "[fmu.vehicle.parameters]\nroughness_amplitude = 2e-5\n"
+                            "roughness_wavelength = 0.5")
+        result = run(load_scenario(write_scenario(folder / f"ri{rail_input}.toml", text)), show_progress=False)
+        forces[rail_input] = np.stack([result.column("vehicle", f"wheel[{i}].contact_force") for i in range(1, 5)])
+    ours, theirs = forces[False], forces[True]
+    assert abs(theirs.max() / ours.max() - 1) < 0.01
+    later = slice(int(0.01 / DT), None)
+    assert np.abs(theirs[:, later] - ours[:, later]).max() < 0.05 * (ours.max() - ours.min())
+    assert ours.max() - ours.min() > 5e3  # the roughness does excite the contact: not two flat lines
+
+
 def test_a_bad_scenario_fails_before_any_fmu_loads(tmp_path):
     with pytest.raises(ScenarioError, match="step"):
         parse_scenario({"duration": 1.0, "fmu": {"a": {"path": "x.fmu"}}}, "s.toml")
@@ -185,6 +209,17 @@ def test_a_bad_scenario_fails_before_any_fmu_loads(tmp_path):
                         "connection": [{"from": "b.y", "to": "a.x"}]}, "s.toml")
     with pytest.raises(ScenarioError, match="algorithm"):
         parse_scenario({"step": 1e-4, "duration": 1e-3, "algorithm": "newton", "fmu": {"a": {"path": "x.fmu"}}}, "s.toml")
+    rail = {"from": "track.wheel[1].rail_free_displacement", "compliance": "track.instantaneous_compliance",
+            "force": "car.wheel[1].force", "to": "car.wheel[1].rail"}
+    two = {"track": {"path": "t.fmu"}, "car": {"path": "c.fmu"}}
+    with pytest.raises(ScenarioError, match="gauss-seidel only"):
+        parse_scenario({"step": 1e-4, "duration": 1e-3, "algorithm": "jacobi", "fmu": two, "rail_input": [rail]},
+                       "s.toml")
+    with pytest.raises(ScenarioError, match="must step before the track"):
+        parse_scenario({"step": 1e-4, "duration": 1e-3, "order": ["track", "car"], "fmu": two, "rail_input": [rail]},
+                       "s.toml")
+    with pytest.raises(ScenarioError, match="needs 'from', 'compliance', 'force' and 'to'"):
+        parse_scenario({"step": 1e-4, "duration": 1e-3, "fmu": two, "rail_input": [{"from": rail["from"]}]}, "s.toml")
     with pytest.raises(ScenarioError, match="no such file"):
         run(parse_scenario({"step": 1e-4, "duration": 1e-3, "fmu": {"a": {"path": str(tmp_path / "x.fmu")}}}, "s.toml"))
 
