@@ -11,7 +11,7 @@
    --soil-duration s; its kernels are built once (about 200 s) and then read from
    build/cache.
 5. The same at the coupled level, the site's default, for --coupled-duration s; its kernels
-   take tens of minutes to build the first time.
+   take tens of minutes to build the first time (--skip-coupled leaves it out).
 Figures go to docs/benchmarks.md by hand, with the machine and the date.
 """
 import argparse
@@ -76,6 +76,8 @@ def main():
     p.add_argument("--acela-duration", type=float, default=0.05)
     p.add_argument("--soil-duration", type=float, default=0.5)
     p.add_argument("--coupled-duration", type=float, default=0.2)
+    p.add_argument("--skip-coupled", action="store_true",
+                   help="leave out item 5, whose kernels take some 40 minutes to build when not cached")
     args = p.parse_args()
     site = load_site("kingston-site1")
     with tempfile.TemporaryDirectory() as tmp:
@@ -124,6 +126,8 @@ def main():
         print(f"   {s['steps']} steps: wall {s['wall_s']:.1f} s, {1e6 * s['wall_s'] / s['steps']:.0f} us per step, "
               f"real-time factor {s['real_time_factor']:.2f}")
 
+        if args.skip_coupled:
+            return
         start = time.perf_counter()
         coupled = build_track_fmu(load_site("kingston-site1-fem25d"), 4, tmp / "coupled4.fmu")
         print(f"5. the same site at the coupled level (kernels {coupled.kernel.lags} lags x "

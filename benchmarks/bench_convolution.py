@@ -1,0 +1,65 @@
+"""The track's convolution step alone: the plain sum against the multirate tail.
+
+    python benchmarks/bench_convolution.py [--soil]
+
+For the kernels of kingston-site1 at 1e-4 s (and with --soil those of kingston-site1-fem25d
+at the local level, read from build/cache or built, some 200 s): the multirate levels, the
+time of one Convolution.advance (4 wheels, best of 3 x 2000 steps) with and without the
+tail, and the largest difference of the two over a run of wheels accelerating under forces
+with 60 and 180 Hz parts and 5 % white noise, relative to the largest displacement.
+Figures go to docs/benchmarks.md by hand, with the machine and the date.
+"""
+import argparse
+import sys
+import timeit
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench_cosim import local_level  # noqa: E402
+from cosim.fmu_build import track_kernel  # noqa: E402
+from fmu_track.convolution import Convolution  # noqa: E402
+from fmu_track.site import load_site  # noqa: E402
+
+
+def run(conv, kernel, steps, rng):
+    dt = kernel.dt
+    t = (np.arange(steps) + 1) * dt
+    x = 30.0 + np.array([0.0, -2.9, -14.0, -16.9])[None, :] + (50 * t + 3 * t ** 2)[:, None]
+    force = 1e5 * (1 + 0.2 * np.sin(2 * np.pi * 60 * t)[:, None] + 0.1 * np.sin(2 * np.pi * 180 * t + 1)[:, None]
+                   + 0.05 * rng.standard_normal(x.shape))
+    u, free = np.zeros((steps, 4)), np.zeros((steps, 4))
+    conv.start(np.stack([x[0] - 100 * dt, x[0] - 50 * dt]), x[0], np.zeros(4), np.zeros(4))
+    for n in range(steps):
+        conv.advance(force[n], x[n], u[n], free[n])
+    return u, x[-1]
+
+
+def report(name, kernel):
+    tail, plain = Convolution(kernel, 4, multirate=True), Convolution(kernel, 4, multirate=False)
+    steps = 3 * kernel.lags
+    (a, x), (b, _) = (run(c, kernel, steps, np.random.default_rng(1)) for c in (tail, plain))
+    error = np.abs(a - b).max() / np.abs(b).max()
+    force, u, free = np.full(4, 1e5), np.zeros(4), np.zeros(4)
+    times = {}
+    for label, conv in (("plain", plain), ("multirate", tail)):
+        times[label] = 1e6 * min(timeit.repeat(lambda: conv.advance(force, x, u, free), number=2000, repeat=3)) / 2000
+    print(f"{name}: {kernel.lags} lags x {kernel.offsets.size} offsets; levels {tail.levels}")
+    print(f"   advance: plain {times['plain']:.1f} us, multirate {times['multirate']:.1f} us; "
+          f"largest difference {error:.1e} of the largest displacement")
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--soil", action="store_true")
+    args = p.parse_args()
+    report("kingston-site1, 1e-4 s", track_kernel(load_site("kingston-site1"), 1e-4, False)[0])
+    if args.soil:
+        site = local_level(load_site("kingston-site1-fem25d"))
+        report("kingston-site1-fem25d local level, 1e-4 s", track_kernel(site, 1e-4, False)[0])
+
+
+if __name__ == "__main__":
+    main()
