@@ -45,7 +45,7 @@ def report(name, kernel):
     force, u, free = np.full(4, 1e5), np.zeros(4), np.zeros(4)
     times = {}
     for label, conv in (("plain", plain), ("multirate", tail)):
-        times[label] = 1e6 * min(timeit.repeat(lambda: conv.advance(force, x, u, free), number=2000, repeat=3)) / 2000
+        times[label] = 1e6 * min(timeit.repeat(lambda c=conv: c.advance(force, x, u, free), number=2000, repeat=3)) / 2000
     print(f"{name}: {kernel.lags} lags x {kernel.offsets.size} offsets; levels {tail.levels}")
     print(f"   advance: plain {times['plain']:.1f} us, multirate {times['multirate']:.1f} us; "
           f"largest difference {error:.1e} of the largest displacement")
