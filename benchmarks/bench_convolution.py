@@ -1,9 +1,10 @@
 """The track's convolution step alone: the plain sum against the multirate tail.
 
-    python benchmarks/bench_convolution.py [--soil]
+    python benchmarks/bench_convolution.py [--soil] [--kernel build/cache/kernel-....npz]
 
 For the kernels of kingston-site1 at 1e-4 s (and with --soil those of kingston-site1-fem25d
-at the local level, read from build/cache or built, some 200 s): the multirate levels, the
+at the local level, read from build/cache or built, some 200 s; with --kernel any saved
+kernel file, such as a coupled-level one from the cache): the multirate levels, the
 time of one Convolution.advance (4 wheels, best of 3 x 2000 steps) with and without the
 tail, and the largest difference of the two over a run of wheels accelerating under forces
 with 60 and 180 Hz parts and 5 % white noise, relative to the largest displacement.
@@ -21,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench_cosim import local_level  # noqa: E402
 from cosim.fmu_build import track_kernel  # noqa: E402
 from fmu_track.convolution import Convolution  # noqa: E402
+from fmu_track.kernel import Kernel  # noqa: E402
 from fmu_track.site import load_site  # noqa: E402
 
 
@@ -54,11 +56,14 @@ def report(name, kernel):
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--soil", action="store_true")
+    p.add_argument("--kernel", type=Path)
     args = p.parse_args()
     report("kingston-site1, 1e-4 s", track_kernel(load_site("kingston-site1"), 1e-4, False)[0])
     if args.soil:
         site = local_level(load_site("kingston-site1-fem25d"))
         report("kingston-site1-fem25d local level, 1e-4 s", track_kernel(site, 1e-4, False)[0])
+    if args.kernel:
+        report(str(args.kernel), Kernel.load(args.kernel))
 
 
 if __name__ == "__main__":
