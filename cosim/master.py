@@ -153,7 +153,7 @@ class _Exchange:
     """What one FMU reads and writes every step, in ctypes arrays made once: the step loop
     calls the FMU's C functions directly, without fmpy's per-call conversions."""
 
-    def __init__(self, unit: _Unit, read_vrs: list[int], write_vrs: list[int]):
+    def __init__(self, unit: _Unit, read_vrs: list[int], write_vrs: list[int], step_inputs: int):
         self.unit = unit
         self.component = unit.slave.component
         self._get, self._set, self._step = (getattr(unit.slave.dll, f) for f in
@@ -165,6 +165,10 @@ class _Exchange:
         # numpy views of the buffers: a read lands in `values` with no copy.
         self.values = np.ctypeslib.as_array(self._read) if read_vrs else np.zeros(0)
         self.inputs = np.ctypeslib.as_array(self._write) if write_vrs else np.zeros(0)
+        # The first `step_inputs` written are inputs, passed every step; the rest are
+        # parameters, which FMI allows to be set only up to the end of initialisation.
+        self.step_inputs = step_inputs
+        self.initialising = True
         self.feeds = []  # (source exchange, source indices, input indices, scales)
         self.forecasts = []  # _Forecast, after the feeds
 
@@ -195,7 +199,9 @@ class _Exchange:
                     self.inputs[to] = source.values[at] * scale
             for forecast in self.forecasts:
                 forecast.apply(self.inputs)
-            self._status("setReal", self._set(self.component, self._write_vr, len(self.inputs), self._write))
+            n = len(self.inputs) if self.initialising else self.step_inputs
+            if n:
+                self._status("setReal", self._set(self.component, self._write_vr, n, self._write))
 
     def step(self, t: float, h: float) -> None:
         status = self._step(self.component, t, h, fmi2True)
@@ -255,7 +261,11 @@ def _run(scenario: Scenario, units: dict, show_progress: bool) -> RunResult:
     reads = {n: list(dict.fromkeys(v)) for n, v in reads.items()}
     targets = [c.target for c in scenario.connections] + [r.target for r in scenario.rail_inputs]
     writes = {n: list(dict.fromkeys(v for f, v in targets if f == n)) for n in units}
-    io = {n: _Exchange(units[n], [units[n].vr(v, ()) for v in reads[n]], [units[n].vr(v, ()) for v in writes[n]])
+    # Inputs first, then the parameters that are set during initialisation only.
+    writes = {n: sorted(v, key=lambda name, n=n: units[n].variables[name].causality == "parameter")
+              for n, v in writes.items()}
+    io = {n: _Exchange(units[n], [units[n].vr(v, ()) for v in reads[n]], [units[n].vr(v, ()) for v in writes[n]],
+                       sum(units[n].variables[v].causality != "parameter" for v in writes[n]))
           for n in units}
     for target in units:
         for source in units:
@@ -303,6 +313,8 @@ def _run(scenario: Scenario, units: dict, show_progress: bool) -> RunResult:
         io[name].read()
     for forecast in forecasts:
         forecast.start()
+    for exchange in io.values():
+        exchange.initialising = False
 
     def keep(n):
         for exchange, kept, _, _ in rows:

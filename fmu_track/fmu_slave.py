@@ -99,6 +99,8 @@ class TrackFmu(Fmi2Slave):
             ), nested=False)
         self._get = {vr: var.getter for vr, var in self.vars.items()}
         self._set = {vr: var.setter for vr, var in self.vars.items() if var.setter is not None}
+        self._parameters = {vr for vr, var in self.vars.items() if var.causality == Fmi2Causality.parameter}
+        self._running = False  # initialisation has ended
         self.conv = self.engine.Convolution(self.kernel, self.n)
         self.kernel.tables.clear()  # the convolution holds its own (padded) copy: soil kernels are large
         self._stale = set()
@@ -118,6 +120,12 @@ class TrackFmu(Fmi2Slave):
         return [get[vr]() for vr in vrs]
 
     def set_real(self, vrs, values):
+        if self._running and not self._parameters.isdisjoint(vrs):
+            names = [self.vars[vr].name for vr in vrs if vr in self._parameters]
+            # pythonfmu turns an exception here into fmi2Fatal: the value is refused, the
+            # error logged, and every later doStep refused (fmi2Discard).
+            self._fail(f"setReal of {', '.join(names)}: parameters are fixed once initialisation has ended")
+            return
         for vr, value in zip(vrs, values):
             self._set[vr](value)
         if self._initialising:
@@ -128,6 +136,7 @@ class TrackFmu(Fmi2Slave):
 
     def exit_initialization_mode(self):
         self._initialising = False
+        self._running = True
         self._settle(final=True)
 
     def _settle(self, final: bool):

@@ -96,6 +96,21 @@ def test_bad_inputs_are_refused_with_discard(fmus, case):
     f.freeInstance()
 
 
+def test_a_parameter_set_after_initialisation_is_refused(fmus):
+    """FMI 2.0 fixes parameters once initialisation ends.  pythonfmu can only answer a
+    setReal with OK or fatal, so both FMUs refuse the value, log the error and refuse every
+    later step (fmi2Discard).  The master passes parameters during initialisation only:
+    every co-simulation test would fail otherwise."""
+    _, track, vehicle = fmus
+    for path, parameter in ((track.path, "preload_speed"), (vehicle, "speed")):
+        f, vr = slave(path, "late")
+        f.setReal([vr[parameter]], [10.0])
+        with pytest.raises(Exception, match="discard"):
+            f.doStep(0.0, DT)
+        f.terminate()
+        f.freeInstance()
+
+
 def test_a_bad_input_delay_is_logged_and_every_step_refused(fmus):
     _, track, _ = fmus
     md = read_model_description(str(track.path))

@@ -75,6 +75,8 @@ class VehicleFmu(Fmi2Slave):
             ), nested=False)
         self._get = {vr: var.getter for vr, var in self.vars.items()}
         self._set = {vr: var.setter for vr, var in self.vars.items() if var.setter is not None}
+        self._parameters = {vr for vr, var in self.vars.items() if var.causality == Fmi2Causality.parameter}
+        self._running = False  # initialisation has ended
 
     def get_real(self, vrs):
         if self._initialising and not self._settled:
@@ -85,6 +87,12 @@ class VehicleFmu(Fmi2Slave):
         return [get[vr]() for vr in vrs]
 
     def set_real(self, vrs, values):
+        if self._running and not self._parameters.isdisjoint(vrs):
+            names = [self.vars[vr].name for vr in vrs if vr in self._parameters]
+            # pythonfmu turns an exception here into fmi2Fatal: the value is refused, the
+            # error logged, and every later doStep refused (fmi2Discard).
+            self._fail(f"setReal of {', '.join(names)}: parameters are fixed once initialisation has ended")
+            return
         for vr, value in zip(vrs, values):
             self._set[vr](value)
         if self._initialising:
@@ -188,6 +196,7 @@ class VehicleFmu(Fmi2Slave):
 
     def exit_initialization_mode(self):
         self._initialising = False
+        self._running = True
         self._guarded("exit initialization mode", self._exit_initialization_mode)
 
     def _exit_initialization_mode(self):
