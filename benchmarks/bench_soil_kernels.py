@@ -2,9 +2,10 @@
 frequency-domain moving-load deflection (docs/site-format.md, docs/benchmarks.md).
 
     python benchmarks/bench_soil_kernels.py [--level coupled|local] [--step 1e-3] [--reach 20]
-                                            [--speeds 30,60,80]
+                                            [--speeds 30,60,80] [--site SITE]
 
-On kingston-site1-fem25d (its 2.5D table cached under build/cache, or built first).
+On kingston-site1-fem25d by default, or another 2.5D site (name or file); its 2.5D table is
+read from build/cache or built first.
 """
 import argparse
 import dataclasses
@@ -28,8 +29,9 @@ def main():
     p.add_argument("--step", type=float, default=1e-3)
     p.add_argument("--reach", type=float, default=20.0)
     p.add_argument("--speeds", default="30,60,80")
+    p.add_argument("--site", default="kingston-site1-fem25d")
     args = p.parse_args()
-    track = load_site("kingston-site1-fem25d").track()
+    track = load_site(args.site).track()
     if args.level == "local":
         sub = dataclasses.replace(track.support.subgrade, coupled=False)
         track = dataclasses.replace(track, support=dataclasses.replace(track.support, subgrade=sub))
