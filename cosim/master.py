@@ -170,6 +170,7 @@ class _Exchange:
         self.step_inputs = step_inputs
         self.initialising = True
         self.feeds = []  # (source exchange, source indices, input indices, scales)
+        self.init_feeds = []  # the same, into parameters
         self.forecasts = []  # _Forecast, after the feeds
 
     def _status(self, what: str, status: int) -> None:
@@ -183,7 +184,14 @@ class _Exchange:
             self._status("getReal", self._get(self.component, self._read_vr, len(self.values), self._read))
 
     def connect(self, source: "_Exchange", at: np.ndarray, to: np.ndarray, scale: np.ndarray) -> None:
-        """Feed source.values[at] * scale into inputs[to] before every write."""
+        """Feed source.values[at] * scale into inputs[to] before every write (into the
+        parameters among them during initialisation only)."""
+        step = to < self.step_inputs
+        if np.any(~step):
+            self.init_feeds.append((source, at[~step], to[~step], scale[~step]))
+        at, to, scale = at[step], to[step], scale[step]
+        if not to.size:
+            return
         if np.all(scale == 1) and np.array_equal(to, np.arange(to[0], to[0] + to.size)):
             # The common case, taken as it is into a contiguous run of inputs: one copy.
             self.feeds.append((source, at, self.inputs[to[0]:to[0] + to.size], None))
@@ -192,7 +200,7 @@ class _Exchange:
 
     def write(self) -> None:
         if len(self.inputs):
-            for source, at, to, scale in self.feeds:
+            for source, at, to, scale in self.feeds + (self.init_feeds if self.initialising else []):
                 if scale is None:
                     np.take(source.values, at, out=to)
                 else:
