@@ -240,6 +240,33 @@ def held_force_response(kernel, position, forces, steps: int) -> tuple[np.ndarra
     return (np.arange(steps) + 1) * kernel.dt, out
 
 
+class _TinyKernel:
+    """A kernel of the right kinds and shapes but small, for warm_up."""
+
+    def __init__(self, lags: int = 256):
+        self.dt, self.spacing = 1e-3, 1.0
+        self.phases, self.offsets = np.arange(2) / 2, np.linspace(-2.0, 2.0, 9)
+        decay = np.exp(-np.arange(lags) / 16.0)
+        self.tables = {name: np.broadcast_to(decay, (2, 9, lags)).copy() for name in ("displacement", "velocity")}
+
+
+def warm_up(n_sources: int) -> None:
+    """Compile the loops of the compiled sum, or load them from numba's cache, on a small
+    kernel: the first step of a run then costs what the others do (compiling takes some
+    seconds on a fresh install, which a master would otherwise count in its first steps)."""
+    if numba is None:
+        return
+    conv = Convolution(_TinyKernel(), n_sources)
+    x, f = np.linspace(0.0, 0.5, n_sources), np.ones(n_sources)
+    u, free = np.zeros(n_sources), np.zeros(n_sources)
+    conv.start(np.stack([x - 0.02, x - 0.01]), x, u, free)
+    for n in range(conv.lags + 8):
+        conv.advance(f, x + 0.01 * n, u, free)
+    conv.responses(x, [("displacement", 0), ("velocity", 1)])
+    conv.newest("displacement", x)
+    conv.push(f, x)
+
+
 def _sum_numpy(tables, which, ahead, x, hx, hf, hp, hw, head, rows, lo, inv_step, out) -> None:
     """out[q] += the convolution sum of table which[q], ahead[q] steps ahead, at receivers x,
     from the newest `rows` steps of the history columns head .. head + rows."""

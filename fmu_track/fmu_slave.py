@@ -102,6 +102,7 @@ class TrackFmu(Fmi2Slave):
         self._parameters = {vr for vr, var in self.vars.items() if var.causality == Fmi2Causality.parameter}
         self._running = False  # initialisation has ended
         self.conv = self.engine.Convolution(self.kernel, self.n)
+        self.engine.warm_up(self.n)  # compile now, not in the master's first steps
         self.kernel.tables.clear()  # the convolution holds its own (padded) copy: soil kernels are large
         self._stale = set()
         self._at = np.zeros(self.n)

@@ -136,3 +136,18 @@ def test_the_multirate_tail_is_exact_for_a_constant_force(kernel):
     receivers = [0.2, 1.0, -0.7]
     assert np.allclose(conv.response("displacement", receivers), plain.response("displacement", receivers),
                        rtol=1e-11, atol=0)
+
+
+def test_warm_up_compiles_what_a_run_then_uses(kernel):
+    """The track FMU warms the loops up when it is instantiated, on a small kernel: a run
+    must then find every loop it calls already compiled for its argument types."""
+    pytest.importorskip("numba")
+    from fmu_track import convolution
+    names = ("_advance_compiled", "_multirate_compiled", "_push_compiled", "_sum_compiled")
+    convolution.warm_up(4)
+    compiled = {name: len(getattr(convolution, name).signatures) for name in names}
+    conv = Convolution(kernel, 4)
+    wheels_run(kernel, conv, kernel.lags + 20, np.random.default_rng(5))
+    conv.responses(np.array([0.5, 1.0]), [("displacement", 0), ("velocity", 2)])
+    conv.newest("displacement", np.array([0.5]))
+    assert {name: len(getattr(convolution, name).signatures) for name in names} == compiled

@@ -415,3 +415,16 @@ def test_bad_construction_is_refused(loco, kwargs, message):
     arguments = dict(vehicle=loco, dt=1e-4, motion=Motion(0.0, 50.0)) | kwargs
     with pytest.raises(VehicleError, match=message):
         VehicleDynamics(**arguments)
+
+
+def test_warm_up_compiles_the_step_a_run_then_uses():
+    """The vehicle FMU warms its compiled step up when it is instantiated: the step of a
+    real vehicle must find it compiled for its argument types (array layouts included)."""
+    pytest.importorskip("numba")
+    from vehicle_models import compiled
+    compiled.warm_up()
+    before = len(compiled.advance.signatures)
+    dyn = VehicleDynamics(load_vehicle("acela-coach"), 1e-4, Motion(0.0, 40.0), compliance=2e-10)
+    dyn.equilibrate(np.zeros(4))
+    dyn.step(np.zeros(4))
+    assert len(compiled.advance.signatures) == before

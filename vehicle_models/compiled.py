@@ -157,6 +157,17 @@ def _advance(q, qd, qdd, p0, free, r_next, predict, predict_gravity, flex, compl
     return converged, q + increment, qd_new, qdd_new, p, delta, u, held
 
 
+def warm_up() -> None:
+    """Compile the step, or load it from numba's cache, on a free wheelset-like system of
+    the right kinds and shapes: the first step of a run then costs what the others do."""
+    if advance is None:
+        return
+    n, w = 10, 4
+    coupling = np.eye(w) * 1e-9
+    advance(np.zeros(n), np.zeros(n), np.zeros(n), np.full(w, 1e5), np.zeros(w), np.zeros(w), np.zeros((n, 3 * n)),
+            np.zeros(n), np.zeros((n, w)), coupling.copy(), coupling, 1e-4, 9.4e10, 1.4e9, 1e-3, 20, 2.2e-16)
+
+
 if numba is not None:
     # Cached on disk for the installed package only: a copy extracted to a fresh folder
     # would only litter the cache.

@@ -329,7 +329,7 @@ class VehicleDynamics:
         self._predict = inverse @ np.hstack([-self._k, 4 / h * self._m + self._c, self._m])
         self._predict_gravity = inverse @ self._gravity
         # Increment per newton of per-wheel contact force: the wheelset feels 2 P, upward.
-        self._flex = 2 * inverse[:, WHEELSETS]
+        self._flex = np.ascontiguousarray(2 * inverse[:, WHEELSETS])  # C order, as the compiled step is warmed up
         self.compliance = compliance
 
         self._steps = 0

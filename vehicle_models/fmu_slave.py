@@ -46,6 +46,7 @@ class VehicleFmu(Fmi2Slave):
         self.description = config["description"]
         self.author = "trackfmu"
         self.lib = _engine(name, resources, config["engine_modules"])
+        self.lib.compiled.warm_up()  # compile now, not in the master's first steps
         self.vehicle = self.lib.vehicle.Vehicle(**config["vehicle"])
         profile = config.get("irregularity")
         self.profile = None
