@@ -224,10 +224,11 @@ class _Forecast:
     will put on the rail over the step, forecast from its last two forces
     (2 F_n-1 - F_n-2, exact for a force changing linearly)."""
 
-    def __init__(self, track: _Exchange, free_at, compliance_at, vehicle: _Exchange, force_at, to, scale):
+    def __init__(self, track: _Exchange, free_at, compliance_at, vehicle: _Exchange, force_at, force_scale, to,
+                 scale):
         self.track, self.vehicle = track, vehicle
         self.free_at, self.compliance_at, self.force_at = free_at, compliance_at, force_at
-        self.to, self.scale = to, scale
+        self.force_scale, self.to, self.scale = force_scale, to, scale
         self.last = None  # the force before the newest, once the run has started
 
     def start(self) -> None:
@@ -241,7 +242,7 @@ class _Forecast:
             coming = 2 * force - self.last
             self.last = force.copy()
         compliance = self.track.values[self.compliance_at]
-        inputs[self.to] = (self.track.values[self.free_at] + compliance * coming) * self.scale
+        inputs[self.to] = (self.track.values[self.free_at] + compliance * coming * self.force_scale) * self.scale
 
 
 def run(scenario: Scenario, show_progress: bool = True) -> RunResult:
@@ -289,6 +290,7 @@ def _run(scenario: Scenario, units: dict, show_progress: bool) -> RunResult:
         forecast = _Forecast(io[track], np.array([reads[track].index(r.free[1]) for r in group]),
                              np.array([reads[track].index(r.compliance[1]) for r in group]), io[vehicle],
                              np.array([reads[vehicle].index(r.force[1]) for r in group]),
+                             np.array([r.force_scale for r in group], float),
                              np.array([writes[vehicle].index(r.target[1]) for r in group]),
                              np.array([r.scale for r in group], float))
         io[vehicle].forecasts.append(forecast)

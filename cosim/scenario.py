@@ -33,13 +33,15 @@ class RailInput:
     before each step `target` gets scale * (free + compliance * forecast), with `free` the
     track's free displacement under the wheel at the end of the coming step, `compliance`
     the track's instantaneous compliance and forecast = 2 F_n-1 - F_n-2 the vehicle's force
-    `force` for the coming step extrapolated from its last two."""
+    `force` (times force_scale, so in the track's convention: N, downward on the rail) for
+    the coming step, extrapolated from its last two."""
 
     free: tuple[str, str]
     compliance: tuple[str, str]
     force: tuple[str, str]
     target: tuple[str, str]
     scale: float = 1.0
+    force_scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -147,17 +149,19 @@ def parse_scenario(data: dict, source: str, base: Path = Path(".")) -> Scenario:
         keys = ("from", "compliance", "force", "to")
         if not isinstance(r, dict) or any(k not in r for k in keys):
             raise ScenarioError(f"{source}: {where[:-1]} needs 'from', 'compliance', 'force' and 'to'")
-        extra = sorted(set(r) - set(keys) - {"scale"})
+        extra = sorted(set(r) - set(keys) - {"scale", "force_scale"})
         if extra:
-            _fail(source, where + extra[0], r[extra[0]], "unknown key; allowed: from, compliance, force, to, scale")
-        scale = _number(source, r, "scale", where, positive=False) if "scale" in r else 1.0
+            _fail(source, where + extra[0], r[extra[0]],
+                  "unknown key; allowed: from, compliance, force, to, scale, force_scale")
+        scale, force_scale = (_number(source, r, k, where, positive=False) if k in r else 1.0
+                              for k in ("scale", "force_scale"))
         free, compliance, force, target = (_reference(source, r[k], where + k, names) for k in keys)
         if algorithm != "gauss-seidel":
             _fail(source, where + "to", r["to"], "a rail input forecasts the force of the step: gauss-seidel only")
         if compliance[0] != free[0] or force[0] != target[0] or order.index(target[0]) > order.index(free[0]):
             _fail(source, where + "to", r["to"], "'from' and 'compliance' must name the track FMU, 'force' and 'to' "
                   "the vehicle FMU, and the vehicle must step before the track (order)")
-        rail_inputs.append(RailInput(free, compliance, force, target, scale))
+        rail_inputs.append(RailInput(free, compliance, force, target, scale, force_scale))
     targets = [c.target for c in connections] + [r.target for r in rail_inputs]
     for t in targets:
         if targets.count(t) > 1:

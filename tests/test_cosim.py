@@ -199,21 +199,29 @@ def test_a_vehicle_with_its_own_contact_couples_through_the_rail_input(fmus):
     hands it the free displacement plus the compliance times its forecast force.  Under a
     harmonic roughness it must give the peak contact force of our implicit coupling within
     1 % (measured 0.07 %), and past the start every wheel's force within 5 % of the dynamic
-    range (measured 2 %: the vehicle's side of the loop is now explicit)."""
+    range (measured 1.9 %: the vehicle's side of the loop is now explicit; 8.5 % without the
+    forecast term)."""
     folder, track, vehicle = fmus
     forces = {}
-    for rail_input in (False, True):
-        text = vehicle_on_track(f"rail-input-{rail_input}", track.path, vehicle, folder / f"ri{rail_input}",
-                                kmh_to_ms(193.0), 20.0, 0.3, rail_input=rail_input)
+    for case in ("ours", "rail input", "free displacement alone"):
+        text = vehicle_on_track(case, track.path, vehicle, folder / case, kmh_to_ms(193.0), 20.0, 0.3,
+                                rail_input=case != "ours")
         text = text.replace("[fmu.vehicle.parameters]", "[fmu.vehicle.parameters]\nroughness_amplitude = 2e-5\n"
                             "roughness_wavelength = 0.5")
-        result = run(load_scenario(write_scenario(folder / f"ri{rail_input}.toml", text)), show_progress=False)
-        forces[rail_input] = np.stack([result.column("vehicle", f"wheel[{i}].contact_force") for i in range(1, 5)])
-    ours, theirs = forces[False], forces[True]
-    assert abs(theirs.max() / ours.max() - 1) < 0.01
+        if case == "free displacement alone":  # force_scale = 0 drops the forecast term
+            text = text.replace('compliance = "track.instantaneous_compliance"\n',
+                                'compliance = "track.instantaneous_compliance"\nforce_scale = 0.0\n')
+        result = run(load_scenario(write_scenario(folder / f"{case}.toml", text)), show_progress=False)
+        forces[case] = np.stack([result.column("vehicle", f"wheel[{i}].contact_force") for i in range(1, 5)])
+    ours, theirs = forces["ours"], forces["rail input"]
     later = slice(int(0.01 / DT), None)
-    assert np.abs(theirs[:, later] - ours[:, later]).max() < 0.05 * (ours.max() - ours.min())
-    assert ours.max() - ours.min() > 5e3  # the roughness does excite the contact: not two flat lines
+    span = ours.max() - ours.min()
+    assert span > 5e3  # the roughness does excite the contact: not two flat lines
+    assert abs(theirs.max() / ours.max() - 1) < 0.01
+    deviation = np.abs(theirs[:, later] - ours[:, later]).max()
+    assert deviation < 0.05 * span
+    # The forecast term is what makes it: without it the deviation is some four times larger.
+    assert np.abs(forces["free displacement alone"][:, later] - ours[:, later]).max() > 2 * deviation
 
 
 def test_a_bad_scenario_fails_before_any_fmu_loads(tmp_path):
