@@ -104,11 +104,13 @@ def test_the_compiled_step_is_the_step_made_of_pushes_and_sums(kernel):
 
 def test_the_multirate_tail_keeps_the_plain_sum(kernel):
     """Against the plain sum: the levels are in use, the displacements of a run with varying
-    speed and force stay within 1e-3 of the peak (measured: 3e-4 on the 1e-4 s Kingston
-    kernel), and a table the levels would not fit is summed at full rate, exactly."""
+    speed and force stay within 1e-3 of the peak (measured 4.6e-4 here, 6.5e-5 on the 1e-4 s
+    Kingston kernel), and what the levels do not serve (the velocity table, which they do not
+    fit, and a response further ahead than the full-rate lags) is the plain sum exactly."""
     pytest.importorskip("numba")
     tail, plain = Convolution(kernel, 4, multirate=True), Convolution(kernel, 4, multirate=False)
     assert tail.levels, "the kernel should have a tail worth summing over blocks"
+    assert tail._index["velocity"] not in tail._tail_tables, "the test should hold a table summed at full rate"
     steps = 3 * kernel.lags
     (u_tail, free_tail, x), (u_plain, free_plain, _) = (wheels_run(kernel, c, steps, np.random.default_rng(4))
                                                        for c in (tail, plain))
@@ -117,7 +119,7 @@ def test_the_multirate_tail_keeps_the_plain_sum(kernel):
     assert np.abs(free_tail - free_plain).max() <= 1e-3 * peak
     wanted = [("velocity", 0), ("displacement", 2), ("displacement", kernel.lags + 1)]
     for name, a, b in zip(wanted, tail.responses(x + 0.3, wanted), plain.responses(x + 0.3, wanted)):
-        exact = name[0] not in [n for n, t in zip(kernel.tables, range(9)) if t in tail._tail_tables]
+        exact = tail._index[name[0]] not in tail._tail_tables or name[1] > tail.levels[0][0]
         scale = max(np.abs(b).max(), 1e-30)
         assert np.abs(a - b).max() <= (1e-12 if exact else 1e-3) * scale, name
 
