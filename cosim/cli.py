@@ -302,8 +302,6 @@ def cmd_soil(args) -> None:
     _emit(args, payload, "\n".join(lines))
 
 
-
-
 def _speed_list(text: str, option: str) -> list[float]:
     speeds = _numbers(text, option)
     if min(speeds) <= 0:

@@ -200,10 +200,13 @@ class _Exchange:
 
     def write(self) -> None:
         if len(self.inputs):
-            for source, at, to, scale in self.feeds + (self.init_feeds if self.initialising else []):
+            for source, at, to, scale in self.feeds:
                 if scale is None:
                     np.take(source.values, at, out=to)
                 else:
+                    self.inputs[to] = source.values[at] * scale
+            if self.initialising:
+                for source, at, to, scale in self.init_feeds:
                     self.inputs[to] = source.values[at] * scale
             for forecast in self.forecasts:
                 forecast.apply(self.inputs)

@@ -86,7 +86,8 @@ class Convolution:
         # The multirate levels come from the displacement, the table every step sums; a
         # table they would sum less accurately is summed at full rate.
         levels = multirate_levels(kernel.tables["displacement"]) if self.multirate else []
-        self._tail_tables = {self._index[name] for name in names if levels and _tail_fits(kernel.tables[name], levels)}
+        self._tail_tables = {self._index[name] for name in names if levels and (
+            name == "displacement" or _tail_fits(kernel.tables[name], levels))}  # the levels fit it by construction
         self._tail = _Tail(self._tables, levels, n_sources, sorted(self._tail_tables))
         self.levels = levels
         self._no_levels = np.zeros((6, 0), dtype=np.int64)

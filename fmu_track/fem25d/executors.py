@@ -4,6 +4,7 @@ the same."""
 import multiprocessing
 import os
 from concurrent.futures import Executor, ProcessPoolExecutor
+from contextlib import contextmanager
 
 from .model import Model
 
@@ -75,3 +76,21 @@ def executor_for(model: Model, name: str | None):
     if name in (None, "local"):
         return local_executor(model)
     return DaskExecutor(model, name)
+
+
+@contextmanager
+def solver_map(model: Model, executor: str | Executor | None):
+    """The map that runs a model's solves: None, here (serially); an Executor whose workers
+    already hold the model, as it is (left open, for work over several calls); a name, the
+    pool of :func:`executor_for`, shut down on leaving."""
+    if executor is None:
+        set_worker_model(model)
+        yield map
+    elif isinstance(executor, Executor):
+        yield executor.map
+    else:
+        pool = executor_for(model, executor)
+        try:
+            yield pool.map
+        finally:
+            pool.shutdown()

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .executors import executor_for, set_worker_model
+from .executors import solver_map
 from .section import Section, solve_point
 
 # Points per decade of the logarithmic solve grid, and its span below the top wavenumber.
@@ -50,17 +50,8 @@ def solve_moving(section: Section, speed: float, xi: np.ndarray, executor: str |
     fmu_track.fem25d.executors.executor_for, a pool already holding this section's model
     (left open, for studies over several speeds), or None (here)."""
     points = [(float(k), float(k * speed)) for k in xi]
-    if executor is None:
-        set_worker_model(section.model)
-        fields = list(progress(map(solve_point, points), len(points)))
-    elif isinstance(executor, Executor):
-        fields = list(progress(executor.map(solve_point, points), len(points)))
-    else:
-        pool = executor_for(section.model, executor)
-        try:
-            fields = list(progress(pool.map(solve_point, points), len(points)))
-        finally:
-            pool.shutdown()
+    with solver_map(section.model, executor) as run:
+        fields = list(progress(run(solve_point, points), len(points)))
     full = section.nodal(np.array(fields))
     stresses = np.array([section.stress(u, k) for u, k in zip(full, xi)])
     return MovingSolution(speed, np.asarray(xi, float), full, stresses)

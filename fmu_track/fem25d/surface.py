@@ -11,7 +11,7 @@ omega / c_max and omega / c_min, where the integrand has its ridges.
 import numpy as np
 
 from .mesh import build_mesh
-from .executors import executor_for, set_worker_model
+from .executors import solver_map
 from .model import assemble
 from .section import solve_point
 from .subgrade import Fem25dSubgrade
@@ -48,20 +48,13 @@ def surface_receptance(sub: Fem25dSubgrade, freqs_hz, receivers_y, x: float = 0.
     dof = np.searchsorted(model.free, 3 * top + 2)
     speeds = [s.shear_wave_speed for s in mesh.soils]
     out = np.empty((len(freqs_hz), y.size), dtype=complex)
-    if executor is None:
-        set_worker_model(model)
-    pool = None if executor is None else executor_for(model, executor)
-    try:
+    with solver_map(model, executor) as run:
         for i, f in enumerate(progress(list(freqs_hz))):
             w = 2 * np.pi * f
             xi = wavenumbers_for(w, speeds, sub.footprint_length)
-            points = [(float(k), w) for k in xi]
-            fields = map(solve_point, points) if pool is None else pool.map(solve_point, points)
+            fields = run(solve_point, [(float(k), w) for k in xi])
             values = np.array([np.interp(y, top_y, u[dof].real) + 1j * np.interp(y, top_y, u[dof].imag) for u in fields])
             footprint = np.sinc(xi * sub.footprint_width / (2 * np.pi))
             out[i] = np.trapezoid(values * (footprint * np.cos(xi * x))[:, None], xi, axis=0) / np.pi
-    finally:
-        if pool is not None:
-            pool.shutdown()
     return out
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .executors import set_worker_model, worker_model
+from .executors import solver_map, worker_model
 from .model import Model
 from .reduced import ReducedSweep, reduce_wavenumber
 
@@ -98,9 +98,6 @@ def build_table(model: Model, xi: np.ndarray, omega_max: float, tol: float = 1e-
     model, see :func:`fmu_track.fem25d.executors.local_executor`) or here."""
     band = BAND_MARGIN * omega_max
     tasks = [(float(x), band, tol) for x in xi]
-    if executor is None:
-        set_worker_model(model)
-        results = list(progress(map(_reduce, tasks), len(tasks)))
-    else:
-        results = list(progress(executor.map(_reduce, tasks), len(tasks)))
+    with solver_map(model, executor) as run:
+        results = list(progress(run(_reduce, tasks), len(tasks)))
     return ComplianceTable(tuple(results), float(omega_max), band)
