@@ -68,11 +68,10 @@ class Convolution:
             self._tables[t, :, :n_offset, :lags] = kernel.tables[name]
         # History per source, newest first from column `_head`: every value is written at
         # column c and c + lags, so the newest `lags` steps are always one contiguous slice.
+        # What the sums need of a step is kept, not the step itself (see _entries).
         self._head = 0
-        self._x = np.zeros((n_sources, 2 * lags))
-        self._f = np.zeros((n_sources, 2 * lags))
-        self._p = np.zeros((n_sources, 2 * lags), dtype=np.int64)
-        self._w = np.zeros((n_sources, 2 * lags))
+        self._hv = np.zeros((3, n_sources, 2 * lags))
+        self._hp = np.zeros((2, n_sources, 2 * lags), dtype=np.int64)
         self._sum = _sum_compiled if self.compiled else _sum_numpy
         self._lo, self._inv_step = float(kernel.offsets[0]), kernel.phases.size / kernel.spacing
         self._wanted = {}  # (table, steps ahead) lists seen, as the loops' index arrays
@@ -96,23 +95,23 @@ class Convolution:
     def clear(self) -> None:
         """Forget every force recorded."""
         self.steps = 0
-        for buffer in (self._x, self._f, self._p, self._w, self._past, self._free_state):
+        for buffer in (self._hv, self._hp, self._past, self._free_state):
             buffer[:] = 0
         self._tail.clear()
 
     def push(self, forces, positions) -> None:
         """Record the forces (N, downward) held over the coming step at `positions` (m)."""
-        x = np.asarray(positions, float)
+        x, f = np.asarray(positions, float), np.asarray(forces, float)
         h = self._head = (self._head - 1) % self.lags
-        p, w = self._phase(x)
-        for buffer, value in ((self._x, x), (self._f, forces), (self._p, p), (self._w, w)):
-            buffer[:, h] = value
-            buffer[:, h + self.lags] = value
+        values, phases = self._entries(x, f)
+        for c in (h, h + self.lags):
+            self._hv[:, :, c] = values
+            self._hp[:, :, c] = phases
         self.steps += 1
         if self._tail.start.size:
             t = self._tail
-            _push_compiled(x, np.asarray(forces, float), self.steps, t.levels, t.head, t.sums, t.x, t.f, t.p, t.w,
-                           self.kernel.spacing, self.kernel.phases.size)
+            _push_compiled(x, f, self.steps, t.levels, t.head, t.sums, t.v, t.p, self.kernel.spacing,
+                           self.kernel.phases.size, self._inv_step)
 
     def response(self, name: str, receivers, ahead: int = 0) -> np.ndarray:
         """The `name` response at `receivers` (m) at the end of the newest step, or `ahead`
@@ -126,7 +125,7 @@ class Convolution:
         rows = min(self.steps, self.lags)
         out = np.zeros((len(wanted), x.size))
         if rows > 0:
-            self._call(x, self._x, self._f, self._p, self._w, self._head, rows, wanted, out, tail=True)
+            self._call(x, self._hv, self._hp, self._head, rows, wanted, out, tail=True)
         return list(out)
 
     def newest(self, name: str, receivers) -> np.ndarray:
@@ -135,7 +134,7 @@ class Convolution:
         x = np.atleast_1d(np.asarray(receivers, float))
         out = np.zeros((1, x.size))
         if self.steps > 0:
-            self._call(x, self._x, self._f, self._p, self._w, self._head, 1, [(name, 0)], out)
+            self._call(x, self._hv, self._hp, self._head, 1, [(name, 0)], out)
         return out[0]
 
     def start(self, before, positions, displacement, free) -> None:
@@ -158,10 +157,10 @@ class Convolution:
             f, x = np.asarray(forces, float), np.asarray(positions, float)
             self._state[0], self._state[1] = self._head, self.steps
             t = self._tail
-            _advance_compiled(self._tables, self._index["displacement"], f, x, self._x, self._f, self._p, self._w,
-                              self._state, self._lo, self._inv_step, self.kernel.spacing, self._past,
-                              self._free_state, self._free, SAME_POSITION, self._u, t.tables, t.levels,
-                              self._advance_levels, t.head, t.sums, t.x, t.f, t.p, t.w)
+            _advance_compiled(self._tables, self._index["displacement"], f, x, self._hv, self._hp, self._state,
+                              self._lo, self._inv_step, self.kernel.spacing, self._past, self._free_state,
+                              self._free, SAME_POSITION, self._u, t.tables, t.levels, self._advance_levels, t.head,
+                              t.sums, t.v, t.p)
             displacement[:], free[:] = self._u, self._free
             self._head, self.steps = int(self._state[0]), int(self._state[1])
             return
@@ -186,17 +185,16 @@ class Convolution:
         between wheels, at their places in the bay."""
         x = np.atleast_1d(np.asarray(receivers, float))
         src = np.atleast_1d(np.asarray(sources, float))
-        p, w = self._phase(src)
+        values, phases = self._entries(src, np.ones(src.size))
         out = np.empty((x.size, src.size))
-        unit = np.ones((1, 1))
         for j in range(src.size):
             column = np.zeros((1, x.size))
-            self._call(x, np.full((1, 1), src[j]), unit, np.full((1, 1), p[j]), np.full((1, 1), w[j]), 0, 1,
-                       [("displacement", 0)], column)
+            one_v, one_p = (np.ascontiguousarray(a[:, j:j + 1, None]) for a in (values, phases))
+            self._call(x, one_v, one_p, 0, 1, [("displacement", 0)], column)
             out[:, j] = column[0]
         return out
 
-    def _call(self, x, hx, hf, hp, hw, head, rows, wanted, out, tail: bool = False) -> None:
+    def _call(self, x, hv, hp, head, rows, wanted, out, tail: bool = False) -> None:
         key = (tuple(wanted), tail)
         if key not in self._wanted:
             ahead = np.array([a for _, a in wanted], dtype=np.int64)
@@ -209,23 +207,29 @@ class Convolution:
             self._wanted[key] = [(which[part], ahead[part], np.flatnonzero(part)) for part in (~on, on)]
         (which, ahead, rows_plain), (which_tail, ahead_tail, rows_tail) = self._wanted[key]
         if rows_plain.size == len(wanted):
-            self._sum(self._tables, which, ahead, x, hx, hf, hp, hw, head, rows, self._lo, self._inv_step, out)
+            self._sum(self._tables, which, ahead, x, hv, hp, head, rows, self._lo, self._inv_step, out)
             return
         t = self._tail
         part = np.zeros((rows_tail.size, x.size))
-        _multirate_compiled(self._tables, t.tables, which_tail, ahead_tail, x, hx, hf, hp, hw, head, self.steps,
-                            t.levels, t.head, t.x, t.f, t.p, t.w, self._lo, self._inv_step, part)
+        _multirate_compiled(self._tables, t.tables, which_tail, ahead_tail, x, hv, hp, head, self.steps, t.levels,
+                            t.head, t.v, t.p, self._lo, self._inv_step, part)
         out[rows_tail] += part
         if rows_plain.size:
             part = np.zeros((rows_plain.size, x.size))
-            self._sum(self._tables, which, ahead, x, hx, hf, hp, hw, head, rows, self._lo, self._inv_step, part)
+            self._sum(self._tables, which, ahead, x, hv, hp, head, rows, self._lo, self._inv_step, part)
             out[rows_plain] += part
 
-    def _phase(self, x: np.ndarray):
+    def _entries(self, x: np.ndarray, f: np.ndarray):
+        """What the sums keep of forces f (N) at positions x (m): the position in table
+        cells, the force split between the two source positions of the bay around x, and
+        those two positions' rows; (3, n) values and (2, n) rows."""
         k = self.kernel
-        s = np.mod(x, k.spacing) / (k.spacing / k.phases.size)
+        n_phase = k.phases.size
+        s = np.mod(x, k.spacing) / (k.spacing / n_phase)
         i = np.floor(s).astype(np.int64)
-        return i % k.phases.size, s - i
+        w = s - i
+        p0 = i % n_phase
+        return np.stack([x * self._inv_step, (1 - w) * f, w * f]), np.stack([p0, (p0 + 1) % n_phase])
 
 
 def held_force_response(kernel, position, forces, steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -268,21 +272,22 @@ def warm_up(n_sources: int) -> None:
     conv.push(f, x)
 
 
-def _sum_numpy(tables, which, ahead, x, hx, hf, hp, hw, head, rows, lo, inv_step, out) -> None:
+def _sum_numpy(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out) -> None:
     """out[q] += the convolution sum of table which[q], ahead[q] steps ahead, at receivers x,
-    from the newest `rows` steps of the history columns head .. head + rows."""
+    from the newest `rows` steps of the history columns head .. head + rows (hv: position
+    in table cells and the force shares of the two source rows; hp: those rows)."""
     n_table, n_phase, n_offset1, lags1 = tables.shape
     n_offset = n_offset1 - 1
     cols = slice(head, head + rows)
-    positions = hx[:, cols]  # (sources, rows)
+    cells = hv[0][:, cols]  # (sources, rows)
     # Only receiver-source pairs whose offsets ever fall inside the kernel's reach are
     # summed: along a long train most wheels are too far apart to feel each other.
-    hi = lo + (n_offset - 1) / inv_step
-    near = (x[:, None] - positions.max(axis=1)[None, :] <= hi) & (x[:, None] - positions.min(axis=1)[None, :] >= lo)
+    xr = (x - lo) * inv_step
+    near = (xr[:, None] - cells.max(axis=1)[None, :] <= n_offset - 1) & (xr[:, None] - cells.min(axis=1)[None, :] >= 0)
     r, j = np.nonzero(near)
     if r.size == 0:
         return
-    s = (x[r][:, None] - positions[j] - lo) * inv_step  # (pairs, rows)
+    s = xr[r][:, None] - cells[j]  # (pairs, rows)
     i = np.floor(s).astype(np.int64)
     w = s - i
     outside = (i < 0) | (i >= n_offset - 1)
@@ -290,14 +295,11 @@ def _sum_numpy(tables, which, ahead, x, hx, hf, hp, hw, head, rows, lo, inv_step
     i1 = np.where(outside, n_offset, i + 1)
     st, sp, so = tables.strides[0] // 8, tables.strides[1] // 8, tables.strides[2] // 8
     flat = tables.reshape(-1)
-    phase = hp[j, cols]
-    p0 = phase * sp
-    p1 = ((phase + 1) % n_phase) * sp
-    wp = hw[j, cols]
+    p0, p1 = hp[0][j, cols] * sp, hp[1][j, cols] * sp
+    fa, fb = hv[1][j, cols], hv[2][j, cols]
     lag = np.arange(rows)[None, :]
-    force = hf[j, cols]
-    corners = [(p0 + i * so + lag, (1 - wp) * (1 - w) * force), (p0 + i1 * so + lag, (1 - wp) * w * force),
-               (p1 + i * so + lag, wp * (1 - w) * force), (p1 + i1 * so + lag, wp * w * force)]
+    corners = [(p0 + i * so + lag, fa * (1 - w)), (p0 + i1 * so + lag, fa * w),
+               (p1 + i * so + lag, fb * (1 - w)), (p1 + i1 * so + lag, fb * w)]
     for q in range(which.size):
         # Lags beyond the kernel read the zero column at index `lags`.
         shift = np.minimum(ahead[q], lags1 - 1 - lag) + which[q] * st
@@ -305,37 +307,38 @@ def _sum_numpy(tables, which, ahead, x, hx, hf, hp, hw, head, rows, lo, inv_step
         out[q] += np.bincount(r, weights=per_pair, minlength=x.size)
 
 
-def _sum_loop(tables, which, ahead, x, hx, hf, hp, hw, head, rows, lo, inv_step, out) -> None:
+def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out) -> None:
     """The same sum as :func:`_sum_numpy`, as loops for the compiler."""
     n_phase, n_offset1, lags1 = tables.shape[1], tables.shape[2], tables.shape[3]
     last = n_offset1 - 3  # the highest cell start, offsets[last] .. offsets[last + 1] (one row is padding)
-    for j in range(hx.shape[0]):
+    s1 = lags1
+    s0 = n_offset1 * lags1
+    flat = tables.reshape(-1)
+    for j in range(hv.shape[1]):
         # One source's history as contiguous 1-D views: the compiler then streams them.
-        X, F = hx[j, head:head + rows], hf[j, head:head + rows]
-        P, W = hp[j, head:head + rows], hw[j, head:head + rows]
-        xmin, xmax = X.min(), X.max()
+        C, A, B = hv[0, j, head:head + rows], hv[1, j, head:head + rows], hv[2, j, head:head + rows]
+        P0, P1 = hp[0, j, head:head + rows], hp[1, j, head:head + rows]
+        low, high = C[0], C[0]
+        for m in range(rows):
+            low, high = min(low, C[m]), max(high, C[m])
         for r in range(x.size):
             xr = (x[r] - lo) * inv_step
-            if xr - xmax * inv_step > last + 1 or xr - xmin * inv_step < 0.0:
+            if xr - high > last + 1 or xr - low < 0.0:
                 continue  # this pair never comes within the kernel's reach
             for q in range(which.size):
-                t = tables[which[q]]
                 a = ahead[q]
+                base = which[q] * n_phase * s0 + a
                 total = 0.0
                 for m in range(min(rows, lags1 - 1 - a)):  # lags beyond the kernel add nothing
-                    s = xr - X[m] * inv_step
+                    s = xr - C[m]
                     if s < 0.0 or s >= last + 1:
                         continue
                     i = int(s)
                     w = s - i
-                    p0 = P[m]
-                    p1 = p0 + 1 if p0 + 1 < n_phase else 0
-                    wp, f = W[m], F[m]
-                    c01 = (1.0 - wp) * w * f
-                    c11 = wp * w * f
-                    lag = m + a
-                    total += (((1.0 - wp) * f - c01) * t[p0, i, lag] + c01 * t[p0, i + 1, lag]
-                              + (wp * f - c11) * t[p1, i, lag] + c11 * t[p1, i + 1, lag])
+                    b0 = base + P0[m] * s0 + i * s1 + m
+                    b1 = base + P1[m] * s0 + i * s1 + m
+                    t0, t1 = flat[b0], flat[b1]
+                    total += A[m] * (t0 + w * (flat[b0 + s1] - t0)) + B[m] * (t1 + w * (flat[b1 + s1] - t1))
                 out[q, r] += total
 
 
@@ -403,8 +406,8 @@ class _Tail:
     """The block tables and block histories of the multirate levels, flattened so one
     compiled loop serves them all: level l's block means for alignment r sit in columns
     col[l] + r (blocks[l] + 1) .. of `tables`; its block history, newest first from
-    column ring[l] + head[l], in `x`, `f`, `p`, `w` (each value written twice, as the
-    step history is)."""
+    column ring[l] + head[l], in `v` and `p` (kept as the step history is, each value
+    written twice)."""
 
     def __init__(self, stacked: np.ndarray, levels, n_sources: int, filled=()):
         lags = stacked.shape[-1] - 1
@@ -435,14 +438,14 @@ class _Tail:
                 columns = self.tables[t, ..., c:c + size * (k + 1)].reshape(stacked.shape[1:3] + (size, k + 1))
                 columns[..., :k] = mean[..., :k * size].reshape(stacked.shape[1:3] + (k, size)).swapaxes(-1, -2)
         width = int((2 * self.capacity).sum())
-        self.x, self.f, self.w = (np.zeros((n_sources, width)) for _ in range(3))
-        self.p = np.zeros((n_sources, width), dtype=np.int64)
+        self.v = np.zeros((3, n_sources, width))
+        self.p = np.zeros((2, n_sources, width), dtype=np.int64)
         self.head = np.zeros(self.start.size, dtype=np.int64)
         self.sums = np.zeros((2, self.start.size, n_sources))  # the open blocks' positions and forces
         self.levels = np.array([self.start, self.size, self.blocks, self.col, self.ring, self.capacity], dtype=np.int64)
 
     def clear(self) -> None:
-        for a in (self.x, self.f, self.p, self.w, self.head, self.sums):
+        for a in (self.v, self.p, self.head, self.sums):
             a[:] = 0
 
 
@@ -453,10 +456,20 @@ def _aligned(m, size, steps):
     return m + (steps - m) % size
 
 
-def _push_blocks(x, f, steps, levels, head, sums, bx, bf, bp, bw, spacing, n_phase) -> None:
+def _entry(x, f, spacing, n_phase, inv_step, hv, hp, j, c) -> None:
+    """Write into history column c of source j what the sums keep of force f at x (see
+    Convolution._entries)."""
+    s = (x % spacing) / (spacing / n_phase)
+    i = math.floor(s)
+    w = s - i
+    p0 = i % n_phase
+    hv[0, j, c], hv[1, j, c], hv[2, j, c] = x * inv_step, (1.0 - w) * f, w * f
+    hp[0, j, c], hp[1, j, c] = p0, (p0 + 1) % n_phase
+
+
+def _push_blocks(x, f, steps, levels, head, sums, bv, bp, spacing, n_phase, inv_step) -> None:
     """Add the step just recorded (the `steps`-th) to each level's open block, and close
     the blocks it completes: their forces added, their positions averaged."""
-    cell = spacing / n_phase
     for level in range(levels.shape[1]):
         size, ring, capacity = levels[1, level], levels[4, level], levels[5, level]
         for j in range(x.size):
@@ -466,22 +479,19 @@ def _push_blocks(x, f, steps, levels, head, sums, bx, bf, bp, bw, spacing, n_pha
             h = (head[level] - 1) % capacity
             head[level] = h
             for j in range(x.size):
-                mean = sums[0, level, j] / size
-                s = (mean % spacing) / cell
-                i = math.floor(s)
                 for c in (ring + h, ring + h + capacity):
-                    bx[j, c], bf[j, c] = mean, sums[1, level, j]
-                    bp[j, c], bw[j, c] = i % n_phase, s - i
+                    _entry_compiled(sums[0, level, j] / size, sums[1, level, j], spacing, n_phase, inv_step, bv, bp,
+                                    j, c)
                 sums[0, level, j] = 0.0
                 sums[1, level, j] = 0.0
 
 
-def _sum_multirate(tables, coarse, which, ahead, x, hx, hf, hp, hw, head, steps, levels, bhead, bx, bf, bp, bw,
-                   lo, inv_step, out) -> None:
+def _sum_multirate(tables, coarse, which, ahead, x, hv, hp, head, steps, levels, bhead, bv, bp, lo, inv_step,
+                   out) -> None:
     """out[q] += the sum of table which[q], ahead[q] steps ahead: the lags before the first
     level at full rate (_sum_loop on the step history), each level's lags over its blocks
     (_sum_loop on the block history and the block means)."""
-    lags = hx.shape[1] // 2
+    lags = hv.shape[2] // 2
     rows = min(steps, lags)
     n_levels = levels.shape[1]
     one, lag = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
@@ -490,7 +500,7 @@ def _sum_multirate(tables, coarse, which, ahead, x, hx, hf, hp, hw, head, steps,
         row = out[q:q + 1]
         m = _aligned_compiled(levels[0, 0] - a, levels[1, 0], steps) if n_levels else rows
         lag[0] = a
-        _sum_compiled(tables, one, lag, x, hx, hf, hp, hw, head, min(m, rows), lo, inv_step, row)
+        _sum_compiled(tables, one, lag, x, hv, hp, head, min(m, rows), lo, inv_step, row)
         for level in range(n_levels):
             if m >= steps:
                 break
@@ -504,7 +514,7 @@ def _sum_multirate(tables, coarse, which, ahead, x, hx, hf, hp, hw, head, steps,
             n = min((following - m) // size if not last else blocks, (steps - m) // size, blocks - k0, capacity - b0)
             if n > 0:
                 lag[0] = col + (d % size) * (blocks + 1) + k0
-                _sum_compiled(coarse, one, lag, x, bx, bf, bp, bw, ring + bhead[level] + b0, n, lo, inv_step, row)
+                _sum_compiled(coarse, one, lag, x, bv, bp, ring + bhead[level] + b0, n, lo, inv_step, row)
             m = following
 
 
@@ -516,24 +526,19 @@ _sum_compiled = None if numba is None else numba.njit(
     cache=__name__ == "fmu_track.convolution")
 
 
-def _advance_loop(tables, table, forces, positions, hx, hf, hp, hw, state, lo, inv_step, spacing, past,
-                  free_state, free, same, displacement, coarse, levels, sum_levels, bhead, sums, bx, bf, bp,
-                  bw) -> None:
+def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step, spacing, past, free_state, free,
+                  same, displacement, coarse, levels, sum_levels, bhead, sums, bv, bp) -> None:
     """Convolution.advance as one compiled call: the push, the reuse test and the two sums
     (multirate over `sum_levels`, which may be none)."""
-    n, lags = positions.size, hx.shape[1] // 2
+    n, lags = positions.size, hv.shape[2] // 2
     n_phase = tables.shape[1]
     head = (state[0] - 1) % lags
     state[0], state[1] = head, state[1] + 1
-    cell = spacing / n_phase
     for j in range(n):
-        s = (positions[j] % spacing) / cell
-        i = math.floor(s)
         for c in (head, head + lags):
-            hx[j, c], hf[j, c] = positions[j], forces[j]
-            hp[j, c], hw[j, c] = i % n_phase, s - i
+            _entry_compiled(positions[j], forces[j], spacing, n_phase, inv_step, hv, hp, j, c)
     steps = state[1]
-    _push_compiled(positions, forces, steps, levels, bhead, sums, bx, bf, bp, bw, spacing, n_phase)
+    _push_compiled(positions, forces, steps, levels, bhead, sums, bv, bp, spacing, n_phase, inv_step)
     which = np.full(1, table, dtype=np.int64)
     now, later = np.zeros(1, dtype=np.int64), np.ones(1, dtype=np.int64)
     reuse = free_state[0] != 0.0
@@ -541,17 +546,17 @@ def _advance_loop(tables, table, forces, positions, hx, hf, hp, hw, state, lo, i
         reuse = reuse and abs(positions[j] - free_state[1 + j]) <= same
     out = np.zeros((1, n))
     if reuse:
-        _sum_compiled(tables, which, now, free_state[1:], hx, hf, hp, hw, head, 1, lo, inv_step, out)
+        _sum_compiled(tables, which, now, free_state[1:], hv, hp, head, 1, lo, inv_step, out)
         for j in range(n):
             displacement[j] = free[j] + out[0, j]
     else:
-        _multirate_compiled(tables, coarse, which, now, positions, hx, hf, hp, hw, head, steps, sum_levels, bhead,
-                            bx, bf, bp, bw, lo, inv_step, out)
+        _multirate_compiled(tables, coarse, which, now, positions, hv, hp, head, steps, sum_levels, bhead, bv, bp,
+                            lo, inv_step, out)
         displacement[:] = out[0]
     ahead_at = 3 * positions - 3 * past[1] + past[0]
     out[0] = 0.0
-    _multirate_compiled(tables, coarse, which, later, ahead_at, hx, hf, hp, hw, head, steps, sum_levels, bhead,
-                        bx, bf, bp, bw, lo, inv_step, out)
+    _multirate_compiled(tables, coarse, which, later, ahead_at, hv, hp, head, steps, sum_levels, bhead, bv, bp, lo,
+                        inv_step, out)
     free[:] = out[0]
     past[0] = past[1]
     past[1] = positions
@@ -560,11 +565,11 @@ def _advance_loop(tables, table, forces, positions, hx, hf, hp, hw, state, lo, i
 
 
 if numba is None:
-    _aligned_compiled = _push_compiled = _multirate_compiled = None
+    _aligned_compiled = _entry_compiled = _push_compiled = _multirate_compiled = None
 else:
-    _aligned_compiled, _push_compiled, _multirate_compiled = (
+    _aligned_compiled, _entry_compiled, _push_compiled, _multirate_compiled = (
         numba.njit(f, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")
-        for f in (_aligned, _push_blocks, _sum_multirate))
+        for f in (_aligned, _entry, _push_blocks, _sum_multirate))
 
 _advance_compiled = None if numba is None else numba.njit(
     _advance_loop, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")

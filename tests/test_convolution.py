@@ -145,7 +145,7 @@ def test_warm_up_compiles_what_a_run_then_uses(kernel):
     must then find every loop it calls already compiled for its argument types."""
     pytest.importorskip("numba")
     from fmu_track import convolution
-    names = ("_advance_compiled", "_multirate_compiled", "_push_compiled", "_sum_compiled")
+    names = ("_advance_compiled", "_entry_compiled", "_multirate_compiled", "_push_compiled", "_sum_compiled")
     convolution.warm_up(4)
     compiled = {name: len(getattr(convolution, name).signatures) for name in names}
     conv = Convolution(kernel, 4)
