@@ -118,8 +118,10 @@ def _solve(matrix, rhs, out) -> bool:
 
 
 def _advance(q, qd, qdd, p0, free, r_next, predict, predict_gravity, flex, compliance, coupling, h, c_h,
-             stiffness, base_force, iterations, eps):
-    """One Newmark step with the contact: (converged, q, qd, qdd, P, delta, u, held force)."""
+             stiffness, base_force, iterations, eps, body, wheels) -> bool:
+    """One Newmark step with the contact; whether it converged.  Writes the new q, qd, qdd
+    into the rows of `body` (3, n) and the new P, delta, u and the held force into the rows
+    of `wheels` (4, w): arrays the caller made, so nothing is boxed on the way back."""
     n, w = q.size, p0.size
     increment = predict_gravity.copy()
     for i in range(n):
@@ -142,19 +144,22 @@ def _advance(q, qd, qdd, p0, free, r_next, predict, predict_gravity, flex, compl
             total += coupling[i, k] * p0[k]
         start[i] = a[i] - total
     converged, delta, p = _newton(a, coupling, c_h, start, stiffness, base_force, size_a, iterations, eps)
-    held = (p0 + p) / 2
     for i in range(n):
         total = 0.0
         for k in range(w):
             total += flex[i, k] * p[k]
         increment[i] -= total
-    qdd_new = 4 / h ** 2 * increment - 4 / h * qd - qdd
-    qd_new = 2 / h * increment - qd
-    u = free.copy()
+        body[0, i] = q[i] + increment[i]
+        body[1, i] = 2 / h * increment[i] - qd[i]
+        body[2, i] = 4 / h ** 2 * increment[i] - 4 / h * qd[i] - qdd[i]
     for i in range(w):
+        wheels[0, i], wheels[1, i], wheels[3, i] = p[i], delta[i], (p0[i] + p[i]) / 2
+    for i in range(w):
+        total = free[i]
         for k in range(w):
-            u[i] += compliance[i, k] * held[k]
-    return converged, q + increment, qd_new, qdd_new, p, delta, u, held
+            total += compliance[i, k] * wheels[3, k]
+        wheels[2, i] = total
+    return converged
 
 
 def warm_up() -> None:
@@ -165,7 +170,8 @@ def warm_up() -> None:
     n, w = 10, 4
     coupling = np.eye(w) * 1e-9
     advance(np.zeros(n), np.zeros(n), np.zeros(n), np.full(w, 1e5), np.zeros(w), np.zeros(w), np.zeros((n, 3 * n)),
-            np.zeros(n), np.zeros((n, w)), coupling.copy(), coupling, 1e-4, 9.4e10, 1.4e9, 1e-3, 20, 2.2e-16)
+            np.zeros(n), np.zeros((n, w)), coupling.copy(), coupling, 1e-4, 9.4e10, 1.4e9, 1e-3, 20, 2.2e-16,
+            np.empty((3, n)), np.empty((4, w)))
 
 
 if numba is not None:

@@ -85,19 +85,21 @@ class Motion:
 
     def speed_at(self, t: float) -> float:
         """Speed (m/s, >= 0) at time t (s)."""
+        return self._speed(_time(t))
+
+    def position(self, t: float) -> float:
+        """Car-body centre position x_c(t) (m)."""
         t = _time(t)
+        self._speed(t)
+        return self.x0 + self.speed * t + 0.5 * self.acceleration * t * t
+
+    def _speed(self, t: float) -> float:
         v = self.speed + self.acceleration * t
         # Rounding at the stopping time leaves -1e-16 m/s: that is a stop, not a reversal.
         if v < -1e-12 * (abs(self.speed) + abs(self.acceleration * t)):
             stop = f" (it stops at t = {-self.speed / self.acceleration:g} s)" if self.acceleration else ""
             raise VehicleError(f"Motion: speed {v:g} m/s at t = {t:g} s: the train does not reverse{stop}")
         return max(v, 0.0)
-
-    def position(self, t: float) -> float:
-        """Car-body centre position x_c(t) (m)."""
-        t = _time(t)
-        self.speed_at(t)
-        return self.x0 + self.speed * t + 0.5 * self.acceleration * t * t
 
 
 def _time(t) -> float:
@@ -451,7 +453,10 @@ class VehicleDynamics:
     def _irregularity(self, x: np.ndarray) -> np.ndarray:
         if self._r is None:
             return np.zeros(N_WHEELS)
-        r = np.asarray(self._r(x), dtype=float)
+        r = self._r(x)
+        if type(r) is np.ndarray and r.shape == (N_WHEELS,) and r.dtype == float and all(map(math.isfinite, r.tolist())):
+            return r  # the quick test first: the step calls this every step
+        r = np.asarray(r, dtype=float)
         if r.shape != (N_WHEELS,):
             r = np.broadcast_to(r, (N_WHEELS,)) if r.ndim == 0 else r
         if r.shape != (N_WHEELS,) or not all(map(math.isfinite, r.tolist())):
@@ -528,12 +533,13 @@ class VehicleDynamics:
         r_next = self._irregularity(x_next)
         h = self.dt
         if advance is not None and self.compiled:
-            converged, q, qd, qdd, p, delta, u, held = advance(
-                self._q, self._qd, self._qdd, self._p, free, r_next, self._predict, self._predict_gravity,
-                self._flex, self._compliance_matrix, self._coupling, h, self.c_h, self._contact_stiffness,
-                FORCE_TOLERANCE * self._force_scale, NEWTON_ITERATIONS, _EPS)
-            if converged:  # else the numpy step below, with its fallback
-                self._q, self._qd, self._qdd, self._p, self._delta, self._u = q, qd, qdd, p, delta, u
+            body, wheels = np.empty((3, 10)), np.empty((4, N_WHEELS))
+            if advance(self._q, self._qd, self._qdd, self._p, free, r_next, self._predict, self._predict_gravity,
+                       self._flex, self._compliance_matrix, self._coupling, h, self.c_h, self._contact_stiffness,
+                       FORCE_TOLERANCE * self._force_scale, NEWTON_ITERATIONS, _EPS, body, wheels):
+                # else the numpy step below, with its fallback
+                self._q, self._qd, self._qdd = body
+                self._p, self._delta, self._u, held = wheels
                 self._steps += 1
                 self._now = (x_next, r_next)
                 return held

@@ -133,14 +133,18 @@ class VehicleFmu(Fmi2Slave):
         self.log(message, Fmi2Status.error)
         return False
 
-    def _roughness(self, x):
+    def _roughness(self):
+        """r(x) (m, downward) from the parameters as they stand, None for a smooth rail: made
+        once per run, as the step calls it every step."""
         v = self.values
-        r = np.zeros_like(x)
-        if self.profile is not None and v["irregularity_scale"] != 0:
-            r = r + v["irregularity_scale"] * self.profile.at(x)
-        if v["roughness_amplitude"] != 0:
-            r = r + v["roughness_amplitude"] * np.cos(2 * np.pi * x / v["roughness_wavelength"])
-        return r
+        scale, amplitude = v["irregularity_scale"], v["roughness_amplitude"]
+        k = 2 * math.pi / v["roughness_wavelength"]
+        profile = self.profile if self.profile is not None and scale != 0 else None
+        if profile is None:
+            return None if amplitude == 0 else lambda x: amplitude * np.cos(k * x)
+        if amplitude == 0:
+            return lambda x: scale * profile.at(x)
+        return lambda x: scale * profile.at(x) + amplitude * np.cos(k * x)
 
     def _parameters_problem(self) -> str | None:
         v = self.values
@@ -165,7 +169,7 @@ class VehicleFmu(Fmi2Slave):
         lib, v = self.lib, self.values
         motion = lib.dynamics.Motion(v["x0"], v["speed"], v["acceleration"])
         return lib.dynamics.VehicleDynamics(self.vehicle, dt, motion, c_h=v["contact_coefficient"],
-                                            irregularity=self._roughness,
+                                            irregularity=self._roughness(),
                                             compliance=v["track_compliance"], t0=t0)
 
     def enter_initialization_mode(self):
