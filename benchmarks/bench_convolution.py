@@ -5,8 +5,8 @@
 For the kernels of kingston-site1 at 1e-4 s (and with --soil those of kingston-site1-fem25d
 at the local level, read from build/cache or built, some 200 s; with --kernel any saved
 kernel file, such as a coupled-level one from the cache): the multirate levels, the
-time of one Convolution.advance (4 wheels, best of 3 x 2000 steps) with and without the
-tail, and the largest difference of the two over a run of wheels accelerating under forces
+time of one Convolution.advance (4 wheels moving on at 50 m/s, best of 3 x 2000 steps)
+with and without the tail, and the largest difference of the two over a run of wheels accelerating under forces
 with 60 and 180 Hz parts and 5 % white noise, relative to the largest displacement.
 Figures go to docs/benchmarks.md by hand, with the machine and the date.
 """
@@ -44,10 +44,15 @@ def report(name, kernel):
     steps = 3 * kernel.lags
     (a, x), (b, _) = (run(c, kernel, steps, np.random.default_rng(1)) for c in (tail, plain))
     error = np.abs(a - b).max() / np.abs(b).max()
+    # Timed as a run goes on: the wheels move on at 50 m/s, so the history spans the table
+    # as in a co-simulation (wheels standing still would read one row of it, from cache).
     force, u, free = np.full(4, 1e5), np.zeros(4), np.zeros(4)
+    ahead = x[None, :] + 50 * kernel.dt * np.arange(1, 3 * 2000 + 1)[:, None]
     times = {}
     for label, conv in (("plain", plain), ("multirate", tail)):
-        times[label] = 1e6 * min(timeit.repeat(lambda c=conv: c.advance(force, x, u, free), number=2000, repeat=3)) / 2000
+        steps = iter(ahead)
+        times[label] = 1e6 * min(timeit.repeat(lambda c=conv, s=steps: c.advance(force, next(s), u, free),
+                                               number=2000, repeat=3)) / 2000
     print(f"{name}: {kernel.lags} lags x {kernel.offsets.size} offsets; levels {tail.levels}")
     print(f"   advance: plain {times['plain']:.1f} us, multirate {times['multirate']:.1f} us; "
           f"largest difference {error:.1e} of the largest displacement")

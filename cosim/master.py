@@ -193,7 +193,10 @@ class _Exchange:
         if not to.size:
             return
         if np.all(scale == 1) and np.array_equal(to, np.arange(to[0], to[0] + to.size)):
-            # The common case, taken as it is into a contiguous run of inputs: one copy.
+            # The common case, taken as it is into a contiguous run of inputs: one copy, from
+            # a slice when the outputs are contiguous too.
+            if np.array_equal(at, np.arange(at[0], at[0] + at.size)):
+                at = slice(int(at[0]), int(at[0]) + at.size)
             self.feeds.append((source, at, self.inputs[to[0]:to[0] + to.size], None))
         else:
             self.feeds.append((source, at, to, scale))
@@ -202,7 +205,7 @@ class _Exchange:
         if len(self.inputs):
             for source, at, to, scale in self.feeds:
                 if scale is None:
-                    np.take(source.values, at, out=to)
+                    to[:] = source.values[at]
                 else:
                     self.inputs[to] = source.values[at] * scale
             if self.initialising:

@@ -12,8 +12,8 @@ in the source position within the bay.
 The sum has two implementations of the same arithmetic: a compiled loop (numba, when it
 is installed) and vectorised numpy, which the tests hold equal to rounding.  The compiled
 sum also has a multirate tail (see MULTIRATE_TOLERANCE below): late lags summed over
-blocks of steps, exact for forces constant over a block, and held by the tests to the
-plain sum under forces that are not.  The module imports nothing else from the package:
+blocks of steps, exact for a wheel at rest under a force changing linearly over a block,
+and held by the tests to the plain sum for moving wheels under forces that do not.  The module imports nothing else from the package:
 the track FMU carries it alone, with the kernel tables (any object with the attributes of
 :class:`fmu_track.kernel.Kernel`).
 """
@@ -84,12 +84,13 @@ class Convolution:
         self._state = np.zeros(2, dtype=np.int64)  # head and steps, for the compiled step
         # The multirate levels come from the displacement, the table every step sums; a
         # table they would sum less accurately is summed at full rate.
-        levels = multirate_levels(kernel.tables["displacement"]) if self.multirate else []
+        travel = MULTIRATE_TOP_SPEED * kernel.dt * self._inv_step  # cells a step
+        levels = multirate_levels(kernel.tables["displacement"], travel) if self.multirate else []
         self._tail_tables = {self._index[name] for name in names if levels and (
-            name == "displacement" or _tail_fits(kernel.tables[name], levels))}  # the levels fit it by construction
+            name == "displacement" or _tail_fits(kernel.tables[name], levels, travel))}  # fit by construction
         self._tail = _Tail(self._tables, levels, n_sources, sorted(self._tail_tables))
         self.levels = levels
-        self._no_levels = np.zeros((6, 0), dtype=np.int64)
+        self._no_levels = np.zeros((7, 0), dtype=np.int64)
         self._advance_levels = self._tail.levels if self._index["displacement"] in self._tail_tables else self._no_levels
 
     def clear(self) -> None:
@@ -207,7 +208,7 @@ class Convolution:
             self._wanted[key] = [(which[part], ahead[part], np.flatnonzero(part)) for part in (~on, on)]
         (which, ahead, rows_plain), (which_tail, ahead_tail, rows_tail) = self._wanted[key]
         if rows_plain.size == len(wanted):
-            self._sum(self._tables, which, ahead, x, hv, hp, head, rows, self._lo, self._inv_step, out)
+            self._sum(self._tables, which, ahead, x, hv, hp, head, rows, self._lo, self._inv_step, out, 0)
             return
         t = self._tail
         part = np.zeros((rows_tail.size, x.size))
@@ -216,7 +217,7 @@ class Convolution:
         out[rows_tail] += part
         if rows_plain.size:
             part = np.zeros((rows_plain.size, x.size))
-            self._sum(self._tables, which, ahead, x, hv, hp, head, rows, self._lo, self._inv_step, part)
+            self._sum(self._tables, which, ahead, x, hv, hp, head, rows, self._lo, self._inv_step, part, 0)
             out[rows_plain] += part
 
     def _entries(self, x: np.ndarray, f: np.ndarray):
@@ -272,10 +273,13 @@ def warm_up(n_sources: int) -> None:
     conv.push(f, x)
 
 
-def _sum_numpy(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out) -> None:
+def _sum_numpy(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, moment) -> None:
     """out[q] += the convolution sum of table which[q], ahead[q] steps ahead, at receivers x,
     from the newest `rows` steps of the history columns head .. head + rows (hv: position
-    in table cells and the force shares of the two source rows; hp: those rows)."""
+    in table cells and the force shares of the two source rows; hp: those rows).  Sums
+    over blocks (`moment`) are the compiled sum's only."""
+    if moment:
+        raise ValueError("block sums run in the compiled sum only")
     n_table, n_phase, n_offset1, lags1 = tables.shape
     n_offset = n_offset1 - 1
     cols = slice(head, head + rows)
@@ -307,8 +311,10 @@ def _sum_numpy(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out) -
         out[q] += np.bincount(r, weights=per_pair, minlength=x.size)
 
 
-def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out) -> None:
-    """The same sum as :func:`_sum_numpy`, as loops for the compiler."""
+def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, moment) -> None:
+    """The same sum as :func:`_sum_numpy`, as loops for the compiler; with `moment` > 0 a
+    sum over blocks (see _Tail): hv[3] and hv[4] are the shares of the forces' first
+    moments, which take the block slopes `moment` columns on from the block means."""
     n_phase, n_offset1, lags1 = tables.shape[1], tables.shape[2], tables.shape[3]
     last = n_offset1 - 3  # the highest cell start, offsets[last] .. offsets[last + 1] (one row is padding)
     s1 = lags1
@@ -329,57 +335,112 @@ def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out) ->
                 a = ahead[q]
                 base = which[q] * n_phase * s0 + a
                 total = 0.0
-                for m in range(min(rows, lags1 - 1 - a)):  # lags beyond the kernel add nothing
-                    s = xr - C[m]
-                    if s < 0.0 or s >= last + 1:
-                        continue
-                    i = int(s)
-                    w = s - i
-                    b0 = base + P0[m] * s0 + i * s1 + m
-                    b1 = base + P1[m] * s0 + i * s1 + m
-                    t0, t1 = flat[b0], flat[b1]
-                    total += A[m] * (t0 + w * (flat[b0 + s1] - t0)) + B[m] * (t1 + w * (flat[b1 + s1] - t1))
+                # Two loops, not a test in one: the full-rate loop is the hot one.
+                if moment == 0:
+                    for m in range(min(rows, lags1 - 1 - a)):  # lags beyond the kernel add nothing
+                        s = xr - C[m]
+                        if s < 0.0 or s >= last + 1:
+                            continue
+                        i = int(s)
+                        w = s - i
+                        b0 = base + P0[m] * s0 + i * s1 + m
+                        b1 = base + P1[m] * s0 + i * s1 + m
+                        t0, t1 = flat[b0], flat[b1]
+                        total += A[m] * (t0 + w * (flat[b0 + s1] - t0)) + B[m] * (t1 + w * (flat[b1 + s1] - t1))
+                else:
+                    for m in range(min(rows, lags1 - 1 - a)):
+                        s = xr - C[m]
+                        if s < 0.0 or s >= last + 1:
+                            continue
+                        i = int(s)
+                        w = s - i
+                        b0 = base + P0[m] * s0 + i * s1 + m
+                        b1 = base + P1[m] * s0 + i * s1 + m
+                        total += _block_term(flat, b0, b1, s1, moment, w, A[m], B[m], hv[3, j, head + m],
+                                             hv[4, j, head + m])
                 out[q, r] += total
 
 
+def _block_term(flat, b0, b1, s1, moment, w, fa, fb, ga, gb) -> float:
+    """A block's term: the block means at the cells from b0 and b1 (the two source rows)
+    with the force shares fa, fb, and the block slopes `moment` columns on with the shares
+    ga, gb of the forces' first moment in time."""
+    t0, t1 = flat[b0], flat[b1]
+    e0, e1 = flat[b0 + moment], flat[b1 + moment]
+    return (fa * (t0 + w * (flat[b0 + s1] - t0)) + fb * (t1 + w * (flat[b1 + s1] - t1))
+            + ga * (e0 + w * (flat[b0 + moment + s1] - e0)) + gb * (e1 + w * (flat[b1 + moment + s1] - e1)))
+
+
 # --- the multirate tail ---------------------------------------------------------------
-# Late in its memory a kernel changes slowly: there it is summed over blocks of B steps,
-# the block's forces added and its position averaged, against the kernel's mean over the
-# block's lags.  That mean is exact for a force constant over the block.  A force that
-# varies by at most dF within each block misses at most dF times the kernel's absolute
-# deviation from its block means, summed over the blocks.  A level (start lag, B) is used
-# only beyond the lag where that deviation, summed over the rest of the kernel, is below
-# MULTIRATE_TOLERANCE of the absolute sum of the kernel's strongest row: the error is then
-# below that fraction of the response to a constant force of size dF.
+# Late in its memory a kernel changes slowly: there it is summed over blocks of B steps
+# against the kernel's least-squares line over the block's lags (its mean and slope): the
+# block's forces added, their first moment in time taken, and their position averaged.
+# That is exact for a wheel at rest under a force changing linearly over the block.  A
+# force that departs by at most dF from a line within each block misses at most dF times
+# the kernel's absolute deviation from its block lines, summed over the blocks.  A moving
+# wheel travels D cells a step within its block, which the block puts at its mean
+# position: under a constant force F that misses, to second order, F times the block's
+# sum of the kernel's first difference along the wheel's path times D (lag - the block's
+# middle), plus its second difference times D^2 (lag - middle)^2 / 2; the level takes
+# these sums' absolute values, block by block.  A level (start lag, B) is used only
+# beyond the lag where these, summed over the rest of the kernel with D that of a wheel
+# at MULTIRATE_TOP_SPEED, are below MULTIRATE_TOLERANCE of the absolute sum of the
+# kernel's strongest row: the error is then below that fraction of the response to a
+# constant force of size dF (or F, for the travel).  The tests hold it to the plain sum.
 MULTIRATE_TOLERANCE = 1e-3
+MULTIRATE_TOP_SPEED = 100.0  # m/s; a faster wheel's error grows as the square of its speed
 BLOCK_SIZES = (4, 8, 16, 32, 64)
+# A block costs about this many full-rate terms: two table values per corner, not one.
+BLOCK_COST = 1.5
 
 
-def _tail_deviation(table: np.ndarray, size: int) -> np.ndarray:
+def _along_path(table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The first (central) and second differences of table (phases, offsets, lags) along a
+    source's path: a cell on, the offset falls by one row and the place in the bay rises by
+    one, wrapping into the next bay (zero beyond the offsets)."""
+    ahead, behind = np.zeros_like(table), np.zeros_like(table)
+    ahead[:, 1:] = np.roll(table, -1, axis=0)[:, :-1]
+    behind[:, :-1] = np.roll(table, 1, axis=0)[:, 1:]
+    return (ahead - behind) / 2, ahead - 2 * table + behind
+
+
+def _tail_deviation(table: np.ndarray, size: int, travel: float = 0.0) -> np.ndarray:
     """For starts M = 0, size, 2 size, ..: the largest over the table's rows of the
-    absolute deviation of its lags from their block means, blocks of `size` from M on
-    (the last block zero-padded, as the kernel is zero beyond its lags), relative to the
+    absolute deviation of its lags from their block lines (least squares over each block
+    of `size` lags from M on; the last block zero-padded, as the kernel is zero beyond its
+    lags), plus the travel's terms for `travel` cells a step (see above), relative to the
     largest absolute row sum."""
     rows = table.reshape(-1, table.shape[-1])
     blocks = -(-rows.shape[1] // size)
-    padded = np.zeros((rows.shape[0], blocks * size))
-    padded[:, :rows.shape[1]] = rows
-    b = padded.reshape(rows.shape[0], blocks, size)
-    deviation = np.abs(b - b.mean(axis=2, keepdims=True)).sum(axis=2)
+
+    def in_blocks(a):
+        padded = np.zeros((rows.shape[0], blocks * size))
+        padded[:, :rows.shape[1]] = a.reshape(rows.shape)
+        return padded.reshape(rows.shape[0], blocks, size)
+
+    b = in_blocks(rows)
+    u = np.arange(size) - (size - 1) / 2
+    slope = (b * u).sum(axis=2, keepdims=True) / (u * u).sum()
+    deviation = np.abs(b - b.mean(axis=2, keepdims=True) - slope * u).sum(axis=2)
+    if travel:
+        first, second = _along_path(table)
+        deviation += np.abs(travel * (in_blocks(first) * u).sum(axis=2)
+                            + travel ** 2 / 2 * (in_blocks(second) * u * u).sum(axis=2))
     reference = np.abs(rows).sum(axis=1).max()
     return np.cumsum(deviation[:, ::-1], axis=1)[:, ::-1].max(axis=0) / reference
 
 
-def multirate_levels(table: np.ndarray, tolerance: float = MULTIRATE_TOLERANCE) -> list[tuple[int, int]]:
+def multirate_levels(table: np.ndarray, travel: float = 0.0,
+                     tolerance: float = MULTIRATE_TOLERANCE) -> list[tuple[int, int]]:
     """The levels (start lag index, block size) that sum `table` (phases, offsets, lags)
-    with the fewest terms and keep the deviation from the block means below `tolerance`;
-    [] when no level pays."""
+    at the least cost and keep its deviation from the block lines, with a source moving
+    `travel` cells a step, below `tolerance`; [] when no level pays."""
     lags = table.shape[-1]
     candidates = []
     for size in BLOCK_SIZES:
         if 4 * size > lags:
             break
-        below = np.flatnonzero(_tail_deviation(table, size) <= tolerance)
+        below = np.flatnonzero(_tail_deviation(table, size, travel) <= tolerance)
         if below.size:
             start = max(int(below[0]) * size, size)
             if start + 2 * size <= lags:
@@ -390,24 +451,25 @@ def multirate_levels(table: np.ndarray, tolerance: float = MULTIRATE_TOLERANCE) 
         if any(b[0] < a[0] + b[1] for a, b in zip(chosen, chosen[1:])):
             continue  # a level must start at least a block of its own after the one before
         ends = [c[0] for c in chosen[1:]] + [lags]
-        terms = chosen[0][0] + sum(-(-(end - start) // size) for (start, size), end in zip(chosen, ends))
+        terms = chosen[0][0] + BLOCK_COST * sum(-(-(end - start) // size) for (start, size), end in zip(chosen, ends))
         if terms < best_terms:
             best, best_terms = chosen, terms
     return best
 
 
-def _tail_fits(table: np.ndarray, levels, tolerance: float = MULTIRATE_TOLERANCE) -> bool:
+def _tail_fits(table: np.ndarray, levels, travel: float = 0.0, tolerance: float = MULTIRATE_TOLERANCE) -> bool:
     """Whether the levels chosen for another table keep this one's error as small."""
-    return all(_tail_deviation(table, size)[-(-start // size):].max(initial=0.0) <= tolerance
+    return all(_tail_deviation(table, size, travel)[-(-start // size):].max(initial=0.0) <= tolerance
                for start, size in levels)
 
 
 class _Tail:
     """The block tables and block histories of the multirate levels, flattened so one
     compiled loop serves them all: level l's block means for alignment r sit in columns
-    col[l] + r (blocks[l] + 1) .. of `tables`; its block history, newest first from
-    column ring[l] + head[l], in `v` and `p` (kept as the step history is, each value
-    written twice)."""
+    col[l] + r (blocks[l] + 1) .. of `tables`, its block slopes moment[l] columns further;
+    its block history, newest first from column ring[l] + head[l], in `v` and `p` (kept
+    as the step history is, each value written twice, with the shares of the force's
+    first moment in time in v[3] and v[4])."""
 
     def __init__(self, stacked: np.ndarray, levels, n_sources: int, filled=()):
         lags = stacked.shape[-1] - 1
@@ -418,7 +480,8 @@ class _Tail:
         ends = np.append(self.start[1:] + self.size[1:], lags)
         self.blocks = np.minimum(-(-(ends - self.start) // self.size) + 1, -(-(lags - self.start) // self.size))
         self.capacity = lags // self.size + 6
-        widths = self.size * (self.blocks + 1)
+        self.moment = self.size * (self.blocks + 1)
+        widths = 2 * self.moment
         self.col = (np.cumsum(widths) - widths).astype(np.int64)
         self.ring = (np.cumsum(2 * self.capacity) - 2 * self.capacity).astype(np.int64)
         n_table, n_phase, n_offset1 = stacked.shape[:3]
@@ -426,23 +489,31 @@ class _Tail:
         self.tables = np.zeros((n_table, n_phase, n_offset1, int(widths.sum()) + 1))
         for level, (start, size) in enumerate(levels):
             k = int(self.blocks[level])
+            u = np.arange(1 + (k + 1) * size)
+            centre, spread = (size - 1) / 2, size * (size * size - 1) / 12
             for t in filled:  # a table at a time: soil kernels are large
-                # The mean over the `size` lags from every lag on (a moving average, from
-                # a running sum); the block means of alignment r are every size-th of them.
-                padded = np.zeros(stacked.shape[1:3] + (1 + (k + 1) * size,))
+                # The mean and the slope over the `size` lags from every lag on (moving
+                # windows, from running sums of h and u h); the block values of alignment r
+                # are every size-th of them.
+                padded = np.zeros(stacked.shape[1:3] + (u.size,))
                 n = min(lags - start, (k + 1) * size)
                 padded[..., 1:1 + n] = stacked[t, ..., start:start + n]
-                running = np.cumsum(padded, axis=-1)
-                mean = (running[..., size:] - running[..., :-size]) / size
+                r0, r1 = np.cumsum(padded, axis=-1), np.cumsum(padded * u, axis=-1)
+                total = r0[..., size:] - r0[..., :-size]
+                first = r1[..., size:] - r1[..., :-size] - u[1:1 + total.shape[-1]] * total  # sum of (lag - window start) h
                 c = int(self.col[level])
-                columns = self.tables[t, ..., c:c + size * (k + 1)].reshape(stacked.shape[1:3] + (size, k + 1))
-                columns[..., :k] = mean[..., :k * size].reshape(stacked.shape[1:3] + (k, size)).swapaxes(-1, -2)
+                for value, offset in ((total / size, 0), ((first - centre * total) / spread, int(self.moment[level]))):
+                    columns = self.tables[t, ..., c + offset:c + offset + size * (k + 1)].reshape(
+                        stacked.shape[1:3] + (size, k + 1))
+                    columns[..., :k] = value[..., :k * size].reshape(stacked.shape[1:3] + (k, size)).swapaxes(-1, -2)
         width = int((2 * self.capacity).sum())
-        self.v = np.zeros((3, n_sources, width))
+        self.v = np.zeros((5, n_sources, width))
         self.p = np.zeros((2, n_sources, width), dtype=np.int64)
         self.head = np.zeros(self.start.size, dtype=np.int64)
-        self.sums = np.zeros((2, self.start.size, n_sources))  # the open blocks' positions and forces
-        self.levels = np.array([self.start, self.size, self.blocks, self.col, self.ring, self.capacity], dtype=np.int64)
+        # The open blocks' sums of positions and forces, and forces times their place.
+        self.sums = np.zeros((3, self.start.size, n_sources))
+        self.levels = np.array([self.start, self.size, self.blocks, self.col, self.ring, self.capacity, self.moment],
+                               dtype=np.int64)
 
     def clear(self) -> None:
         for a in (self.v, self.p, self.head, self.sums):
@@ -456,34 +527,40 @@ def _aligned(m, size, steps):
     return m + (steps - m) % size
 
 
-def _entry(x, f, spacing, n_phase, inv_step, hv, hp, j, c) -> None:
+def _entry(x, f, spacing, n_phase, inv_step, hv, hp, j, c) -> float:
     """Write into history column c of source j what the sums keep of force f at x (see
-    Convolution._entries)."""
+    Convolution._entries); returns the share of the second source row."""
     s = (x % spacing) / (spacing / n_phase)
     i = math.floor(s)
     w = s - i
     p0 = i % n_phase
     hv[0, j, c], hv[1, j, c], hv[2, j, c] = x * inv_step, (1.0 - w) * f, w * f
     hp[0, j, c], hp[1, j, c] = p0, (p0 + 1) % n_phase
+    return w
 
 
 def _push_blocks(x, f, steps, levels, head, sums, bv, bp, spacing, n_phase, inv_step) -> None:
     """Add the step just recorded (the `steps`-th) to each level's open block, and close
-    the blocks it completes: their forces added, their positions averaged."""
+    the blocks it completes: their forces added, their first moment about the block's
+    middle taken (in steps of lag, older is later), their positions averaged."""
     for level in range(levels.shape[1]):
         size, ring, capacity = levels[1, level], levels[4, level], levels[5, level]
+        place = (steps - 1) % size  # 0 for the oldest step of the block
         for j in range(x.size):
             sums[0, level, j] += x[j]
             sums[1, level, j] += f[j]
+            sums[2, level, j] += place * f[j]
         if steps % size == 0:
             h = (head[level] - 1) % capacity
             head[level] = h
             for j in range(x.size):
+                moment = (size - 1) / 2 * sums[1, level, j] - sums[2, level, j]
                 for c in (ring + h, ring + h + capacity):
-                    _entry_compiled(sums[0, level, j] / size, sums[1, level, j], spacing, n_phase, inv_step, bv, bp,
-                                    j, c)
-                sums[0, level, j] = 0.0
-                sums[1, level, j] = 0.0
+                    w = _entry_compiled(sums[0, level, j] / size, sums[1, level, j], spacing, n_phase, inv_step, bv,
+                                        bp, j, c)
+                    bv[3, j, c], bv[4, j, c] = (1.0 - w) * moment, w * moment
+                for k in range(3):
+                    sums[k, level, j] = 0.0
 
 
 def _sum_multirate(tables, coarse, which, ahead, x, hv, hp, head, steps, levels, bhead, bv, bp, lo, inv_step,
@@ -500,7 +577,7 @@ def _sum_multirate(tables, coarse, which, ahead, x, hv, hp, head, steps, levels,
         row = out[q:q + 1]
         m = _aligned_compiled(levels[0, 0] - a, levels[1, 0], steps) if n_levels else rows
         lag[0] = a
-        _sum_compiled(tables, one, lag, x, hv, hp, head, min(m, rows), lo, inv_step, row)
+        _sum_compiled(tables, one, lag, x, hv, hp, head, min(m, rows), lo, inv_step, row, 0)
         for level in range(n_levels):
             if m >= steps:
                 break
@@ -514,13 +591,17 @@ def _sum_multirate(tables, coarse, which, ahead, x, hv, hp, head, steps, levels,
             n = min((following - m) // size if not last else blocks, (steps - m) // size, blocks - k0, capacity - b0)
             if n > 0:
                 lag[0] = col + (d % size) * (blocks + 1) + k0
-                _sum_compiled(coarse, one, lag, x, bv, bp, ring + bhead[level] + b0, n, lo, inv_step, row)
+                _sum_compiled(coarse, one, lag, x, bv, bp, ring + bhead[level] + b0, n, lo, inv_step, row,
+                              levels[6, level])
             m = following
 
 
 # Reassociation lets the compiler keep the sums in registers.  The compiled loop is cached
 # on disk for the installed package only: a copy extracted to a fresh folder would only
 # litter the cache.
+if numba is not None:
+    _block_term = numba.njit(_block_term, inline="always", boundscheck=False, fastmath={"reassoc", "contract"},
+                             cache=__name__ == "fmu_track.convolution")
 _sum_compiled = None if numba is None else numba.njit(
     _sum_loop, boundscheck=False, nogil=True, fastmath={"reassoc", "contract"},
     cache=__name__ == "fmu_track.convolution")
@@ -546,7 +627,7 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
         reuse = reuse and abs(positions[j] - free_state[1 + j]) <= same
     out = np.zeros((1, n))
     if reuse:
-        _sum_compiled(tables, which, now, free_state[1:], hv, hp, head, 1, lo, inv_step, out)
+        _sum_compiled(tables, which, now, free_state[1:], hv, hp, head, 1, lo, inv_step, out, 0)
         for j in range(n):
             displacement[j] = free[j] + out[0, j]
     else:

@@ -63,6 +63,19 @@ class _Kernel:
             self.tables = {k[6:]: data[k] for k in data.files if k.startswith("table_")}
 
 
+class _Scalars:
+    """The variables that are not per wheel, by name, in their slots of the flat array."""
+
+    def __init__(self, flat: np.ndarray, slots: dict):
+        self.flat, self.slots = flat, slots
+
+    def __getitem__(self, name: str) -> float:
+        return float(self.flat[self.slots[name]])
+
+    def __setitem__(self, name: str, value) -> None:
+        self.flat[self.slots[name]] = value
+
+
 class TrackFmu(Fmi2Slave):
 
     def __init__(self, **kwargs):
@@ -78,28 +91,38 @@ class TrackFmu(Fmi2Slave):
         self.n = config["wheels"]
         self.rail_points = np.array(config["rail_points"], float)
         self.sleepers = np.array(config["sleepers"], int) * self.kernel.spacing
-        self.values = {}
-        # Per-wheel variables live in arrays, one per field, so a step reads and writes
-        # them whole.
-        self.wheel = {}
-        self.failed = False
-        for spec in config["variables"]:
-            start = spec["start"] if spec["start"] is not None else 0.0
+        # Every variable has a slot in one flat array, the per-wheel fields as contiguous
+        # runs (self.wheel[field], a view), so a step reads and writes them whole and a
+        # getReal or setReal of many variables is one indexing.
+        specs = config["variables"]
+        fields = list(dict.fromkeys(m[2] for m in map(WHEEL_VARIABLE.match, (v["name"] for v in specs)) if m))
+        self._flat = np.zeros(len(fields) * self.n + len(specs))
+        self.wheel = {f: self._flat[k * self.n:(k + 1) * self.n] for k, f in enumerate(fields)}
+        slots, scalars = [], {}
+        for spec in specs:
             wheel = WHEEL_VARIABLE.match(spec["name"])
             if wheel:
-                self.wheel.setdefault(wheel[2], np.zeros(self.n))[int(wheel[1]) - 1] = start
+                slot = fields.index(wheel[2]) * self.n + int(wheel[1]) - 1
             else:
-                self.values[spec["name"]] = start
+                slot = scalars[spec["name"]] = len(fields) * self.n + len(scalars)
+            slots.append(slot)
+            self._flat[slot] = spec["start"] if spec["start"] is not None else 0.0
             self.register_variable(Real(
                 spec["name"], causality=getattr(Fmi2Causality, spec["causality"]),
                 variability=getattr(Fmi2Variability, spec["variability"]),
                 description=spec["description"], start=spec["start"],
-                getter=self._getter(spec["name"]),
-                setter=None if spec["causality"] == "output" else self._setter(spec["name"]),
+                getter=self._getter(spec["name"], slot),
+                setter=None if spec["causality"] == "output" else self._setter(slot),
             ), nested=False)
-        self._get = {vr: var.getter for vr, var in self.vars.items()}
-        self._set = {vr: var.setter for vr, var in self.vars.items() if var.setter is not None}
+        self.values = _Scalars(self._flat, scalars)
+        self._slot = np.zeros(max(self.vars) + 1, dtype=np.int64)  # by value reference
+        for vr, slot in zip(self.vars, slots):  # self.vars is in the order of registration
+            self._slot[vr] = slot
+        self._groups = {vr: _lazy_group(var.name) for vr, var in self.vars.items()}
+        self._plans = {}  # per tuple of value references read: their slots and lazy groups
+        self._writes = {}  # per tuple of value references set: their slots
         self._parameters = {vr for vr, var in self.vars.items() if var.causality == Fmi2Causality.parameter}
+        self.failed = False
         self._running = False  # initialisation has ended
         self.conv = self.engine.Convolution(self.kernel, self.n)
         self.engine.warm_up(self.n)  # compile now, not in the master's first steps
@@ -115,10 +138,15 @@ class TrackFmu(Fmi2Slave):
     def get_real(self, vrs):
         if self._initialising and not self._settled:
             self._settle(final=False)
-        # Every variable is a Real: pythonfmu's per-variable type checks are skipped on the
-        # path the master takes every step.
-        get = self._get
-        return [get[vr]() for vr in vrs]
+        key = tuple(vrs)
+        plan = self._plans.get(key)
+        if plan is None:
+            plan = self._plans[key] = (self._slot[list(key)], {self._groups[vr] for vr in key} - {None})
+        slots, groups = plan
+        if groups and not self._stale.isdisjoint(groups):
+            for group in groups & self._stale:
+                self._fresh(group)
+        return self._flat[slots].tolist()
 
     def set_real(self, vrs, values):
         if self._running and not self._parameters.isdisjoint(vrs):
@@ -127,8 +155,11 @@ class TrackFmu(Fmi2Slave):
             # error logged, and every later doStep refused (fmi2Discard).
             self._fail(f"setReal of {', '.join(names)}: parameters are fixed once initialisation has ended")
             return
-        for vr, value in zip(vrs, values):
-            self._set[vr](value)
+        key = tuple(vrs)
+        slots = self._writes.get(key)
+        if slots is None:
+            slots = self._writes[key] = self._slot[list(key)]
+        self._flat[slots] = values
         if self._initialising:
             self._settled = False
 
@@ -149,41 +180,26 @@ class TrackFmu(Fmi2Slave):
         if problem and final:
             self._fail(problem)
 
-    def _getter(self, key):
-        wheel = WHEEL_VARIABLE.match(key)
-        if wheel:
-            values, i = self.wheel[wheel[2]], int(wheel[1]) - 1
-
-            def read():
-                return float(values[i])
-        else:
-            def read():
-                return self.values[key]
+    def _getter(self, key, slot):
         group = _lazy_group(key)
-        if group is None:
-            return read
 
-        def get_lazy():
-            # Outputs the coupling does not need are summed only when someone reads them.
+        def read():
             if group in self._stale:
-                self._stale.discard(group)
-                if self._guarded(f"output {key}", self._refresh, group) is False:
-                    return math.nan
-            return read()
-        return get_lazy
+                self._fresh(group)
+            return float(self._flat[slot])
+        return read
 
-    def _setter(self, key):
-        wheel = WHEEL_VARIABLE.match(key)
-        if wheel:
-            values, i = self.wheel[wheel[2]], int(wheel[1]) - 1
+    def _setter(self, slot):
+        def write(value):
+            self._flat[slot] = value
+        return write
 
-            def set_wheel(value):
-                values[i] = value
-            return set_wheel
-
-        def set_value(value):
-            self.values[key] = value
-        return set_value
+    def _fresh(self, group: str) -> None:
+        """Outputs the coupling does not need are summed only when someone reads them; a
+        failure is logged and leaves them NaN."""
+        self._stale.discard(group)
+        if self._guarded(f"outputs {group}", self._refresh, group) is False:
+            self._flat[[self._slot[vr] for vr, g in self._groups.items() if g == group]] = math.nan
 
     def _guarded(self, what: str, f, *args):
         """Run f; an exception is logged and the FMU stops, never reaching the host."""

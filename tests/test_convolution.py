@@ -124,20 +124,23 @@ def test_the_multirate_tail_keeps_the_plain_sum(kernel):
         assert np.abs(a - b).max() <= (1e-12 if exact else 1e-3) * scale, name
 
 
-def test_the_multirate_tail_is_exact_for_a_constant_force(kernel):
-    """A block's kernel mean is exact for a force constant over it: a load standing still for
-    the whole memory gives the static deflection to rounding, as the plain sum does."""
+def test_the_multirate_tail_is_exact_for_a_force_changing_linearly(kernel):
+    """A block's kernel line (mean and slope) is exact for a wheel at rest under a force
+    that changes linearly over the block: a load standing still for the whole memory and
+    growing steadily gives what the plain sum gives, to rounding.  A constant force, the
+    static deflection, is the special case."""
     pytest.importorskip("numba")
     conv = Convolution(kernel, 1, multirate=True)
     assert conv.levels
-    for _ in range(kernel.lags + 5):
-        conv.push([1.0], [0.2])
     plain = Convolution(kernel, 1, multirate=False)
-    for _ in range(kernel.lags + 5):
-        plain.push([1.0], [0.2])
     receivers = [0.2, 1.0, -0.7]
-    assert np.allclose(conv.response("displacement", receivers), plain.response("displacement", receivers),
-                       rtol=1e-11, atol=0)
+    for growth in (0.0, 40.0):  # N a step
+        for c in (conv, plain):
+            c.clear()
+            for n in range(kernel.lags + 5):
+                c.push([1e5 + growth * n], [0.2])
+        assert np.allclose(conv.response("displacement", receivers), plain.response("displacement", receivers),
+                           rtol=1e-10, atol=0), growth
 
 
 def test_warm_up_compiles_what_a_run_then_uses(kernel):

@@ -36,6 +36,19 @@ def _engine(name: str, resources: Path, modules):
     return importlib.import_module(f"{name}_engine")
 
 
+class _Scalars:
+    """The variables that are not per wheel, by name, in their slots of the flat array."""
+
+    def __init__(self, flat: np.ndarray, slots: dict):
+        self.flat, self.slots = flat, slots
+
+    def __getitem__(self, name: str) -> float:
+        return float(self.flat[self.slots[name]])
+
+    def __setitem__(self, name: str, value) -> None:
+        self.flat[self.slots[name]] = value
+
+
 class VehicleFmu(Fmi2Slave):
 
     def __init__(self, **kwargs):
@@ -56,36 +69,45 @@ class VehicleFmu(Fmi2Slave):
         self.start_rail = np.zeros(4)
         self.failed = False
         self._initialising = self._settled = False
-        self.values = {}
-        # Per-wheel variables live in arrays, one per field, so a step reads and writes
-        # them whole.
-        self.wheel = {}
-        for spec in config["variables"]:
-            start = spec["start"] if spec["start"] is not None else 0.0
+        # Every variable has a slot in one flat array, the per-wheel fields as contiguous
+        # runs (self.wheel[field], a view), so a step reads and writes them whole and a
+        # getReal or setReal of many variables is one indexing.
+        specs = config["variables"]
+        fields = list(dict.fromkeys(m[2] for m in map(WHEEL_VARIABLE.match, (v["name"] for v in specs)) if m))
+        self._flat = np.zeros(4 * len(fields) + len(specs))
+        self.wheel = {f: self._flat[4 * k:4 * (k + 1)] for k, f in enumerate(fields)}
+        slots, scalars = [], {}
+        for spec in specs:
             wheel = WHEEL_VARIABLE.match(spec["name"])
             if wheel:
-                self.wheel.setdefault(wheel[2], np.zeros(4))[int(wheel[1]) - 1] = start
+                slot = 4 * fields.index(wheel[2]) + int(wheel[1]) - 1
             else:
-                self.values[spec["name"]] = start
+                slot = scalars[spec["name"]] = 4 * len(fields) + len(scalars)
+            slots.append(slot)
+            self._flat[slot] = spec["start"] if spec["start"] is not None else 0.0
             self.register_variable(Real(
                 spec["name"], causality=getattr(Fmi2Causality, spec["causality"]),
                 variability=getattr(Fmi2Variability, spec["variability"]),
                 description=spec["description"], start=spec["start"],
-                getter=self._getter(spec["name"]),
-                setter=None if spec["causality"] == "output" else self._setter(spec["name"]),
+                getter=self._getter(slot), setter=None if spec["causality"] == "output" else self._setter(slot),
             ), nested=False)
-        self._get = {vr: var.getter for vr, var in self.vars.items()}
-        self._set = {vr: var.setter for vr, var in self.vars.items() if var.setter is not None}
+        self.values = _Scalars(self._flat, scalars)
+        self._slot = np.zeros(max(self.vars) + 1, dtype=np.int64)  # by value reference
+        for vr, slot in zip(self.vars, slots):  # self.vars is in the order of registration
+            self._slot[vr] = slot
+        self._plans = {}  # per tuple of value references read: their slots
+        self._writes = {}  # per tuple of value references set: their slots
         self._parameters = {vr for vr, var in self.vars.items() if var.causality == Fmi2Causality.parameter}
         self._running = False  # initialisation has ended
 
     def get_real(self, vrs):
         if self._initialising and not self._settled:
             self._guarded("initialization", self._settle, False)
-        # Every variable is a Real: pythonfmu's per-variable type checks are skipped on the
-        # path the master takes every step.
-        get = self._get
-        return [get[vr]() for vr in vrs]
+        key = tuple(vrs)
+        slots = self._plans.get(key)
+        if slots is None:
+            slots = self._plans[key] = self._slot[list(key)]
+        return self._flat[slots].tolist()
 
     def set_real(self, vrs, values):
         if self._running and not self._parameters.isdisjoint(vrs):
@@ -94,30 +116,21 @@ class VehicleFmu(Fmi2Slave):
             # error logged, and every later doStep refused (fmi2Discard).
             self._fail(f"setReal of {', '.join(names)}: parameters are fixed once initialisation has ended")
             return
-        for vr, value in zip(vrs, values):
-            self._set[vr](value)
+        key = tuple(vrs)
+        slots = self._writes.get(key)
+        if slots is None:
+            slots = self._writes[key] = self._slot[list(key)]
+        self._flat[slots] = values
         if self._initialising:
             self._settled = False
 
-    def _getter(self, key):
-        wheel = WHEEL_VARIABLE.match(key)
-        if wheel:
-            values, i = self.wheel[wheel[2]], int(wheel[1]) - 1
-            return lambda: float(values[i])
-        return lambda: self.values[key]
+    def _getter(self, slot):
+        return lambda: float(self._flat[slot])
 
-    def _setter(self, key):
-        wheel = WHEEL_VARIABLE.match(key)
-        if wheel:
-            values, i = self.wheel[wheel[2]], int(wheel[1]) - 1
-
-            def set_wheel(value):
-                values[i] = value
-            return set_wheel
-
-        def set_value(value):
-            self.values[key] = value
-        return set_value
+    def _setter(self, slot):
+        def write(value):
+            self._flat[slot] = value
+        return write
 
     def _guarded(self, what: str, f, *args):
         """Run f; an exception is logged and the FMU stops, never reaching the host."""
