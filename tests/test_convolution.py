@@ -143,6 +143,25 @@ def test_the_multirate_tail_is_exact_for_a_force_changing_linearly(kernel):
                            rtol=1e-10, atol=0), growth
 
 
+def test_the_multirate_response_is_continuous_in_the_receiver_position(kernel):
+    """A receiver a nanometre either side of a table cell's edge sees the same response:
+    the track FMU reuses a free response computed where the wheels were forecast to be,
+    which is only right if nothing in the sum jumps between cells.  The edges probed are
+    those the blocks meet: a cell boundary of the offset from each block's mean position."""
+    pytest.importorskip("numba")
+    conv = Convolution(kernel, 4, multirate=True)
+    assert conv.levels
+    wheels_run(kernel, conv, 3 * kernel.lags, np.random.default_rng(6))
+    tail, cell = conv._tail, kernel.offsets[1] - kernel.offsets[0]
+    ring, capacity = tail.levels[4, 0], tail.levels[5, 0]
+    means = tail.v[0, 0, ring + tail.head[0] + np.arange(capacity)] / conv._inv_step  # source 1's blocks
+    near = np.round(-kernel.offsets[0] / cell) + np.arange(-2, 3)  # offsets of -2 to 2 cells
+    edges = (means[:, None] + kernel.offsets[0] + near[None, :] * cell).ravel()
+    for ahead in (0, 1):
+        below, above = (conv.response("displacement", edges + shift, ahead) for shift in (-1e-9, 1e-9))
+        assert np.abs(above - below).max() <= 1e-7 * np.abs(below).max()
+
+
 def test_warm_up_compiles_what_a_run_then_uses(kernel):
     """The track FMU warms the loops up when it is instantiated, on a small kernel: a run
     must then find every loop it calls already compiled for its argument types."""
