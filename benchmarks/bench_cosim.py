@@ -1,6 +1,6 @@
 """Co-simulation speed: the two Python FMUs under the fmpy master, and where the time goes.
 
-    python benchmarks/bench_cosim.py [--acela-duration 0.05]
+    python benchmarks/bench_cosim.py [--runs 5] [--acela-duration 0.05] [--skip-coupled]
 
 1. One 10-DOF vehicle (4 wheels) on Kingston site 1 at 193 km/h, 1e-4 s step, 2 s:
    wall time and real-time factor (wall over simulated time).
@@ -23,6 +23,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -73,6 +75,7 @@ def local_level(site):
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--duration", type=float, default=2.0)
+    p.add_argument("--runs", type=int, default=5, help="unprofiled runs of item 1")
     p.add_argument("--acela-duration", type=float, default=0.05)
     p.add_argument("--soil-duration", type=float, default=0.5)
     p.add_argument("--coupled-duration", type=float, default=0.2)
@@ -96,11 +99,15 @@ def main():
         s = result.summary()
         print(f"1. one vehicle, 4 wheels, {s['steps']} steps of 1e-4 s: wall {s['wall_s']:.1f} s, "
               f"real-time factor {s['real_time_factor']:.2f} (profiled run)")
-        # The machine is a shared virtual one: three unprofiled runs show the spread.
-        for _ in range(3):
+        # The machine is a shared virtual one whose speed wanders from run to run: five
+        # unprofiled runs show the spread, and the best is what the code can do.
+        factors = []
+        for _ in range(args.runs):
             s = run(scenario, show_progress=False).summary()
+            factors.append(s["real_time_factor"])
             print(f"   unprofiled: wall {s['wall_s']:.1f} s, real-time factor {s['real_time_factor']:.2f}, "
                   f"{1e6 * s['wall_s'] / s['steps']:.0f} us per step")
+        print(f"   best {min(factors):.2f}, median {np.median(factors):.2f} times real time")
         out = io.StringIO()
         pstats.Stats(profile, stream=out).sort_stats("tottime").print_stats(12)
         print("3. profile of run 1, top functions by own time:")
