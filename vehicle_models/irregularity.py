@@ -48,21 +48,27 @@ class Irregularity:
             raise IrregularityError(f"{name}: x and r must be 1-D arrays of the same length, at least 2")
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(r)) and np.all(np.diff(x) > 0)):
             raise IrregularityError(f"{name}: x must increase strictly and x, r be finite")
+        # The fields are read-only views; np.interp gets the writable arrays under them, as
+        # it copies a read-only table whole at every call (200 us for a 40,000-point profile).
+        object.__setattr__(self, "_table", (x, r))
         for field, a in (("x", x), ("r", r)):
-            a.setflags(write=False)
-            object.__setattr__(self, field, a)
+            view = a.view()
+            view.setflags(write=False)
+            object.__setattr__(self, field, view)
 
     def at(self, x):
         """r at positions x (m) by linear interpolation.  A position outside the profile,
         x[0] to x[-1], raises IrregularityError: a profile is data, and extending it by
         zeros or by repetition would be an invisible choice about the track."""
         where = np.asarray(x, dtype=float)
-        outside = (where < self.x[0]) | (where > self.x[-1]) | ~np.isfinite(where)
-        if np.any(outside):
+        low, high = float(self.x[0]), float(self.x[-1])
+        # The quick test first, on a list: a vehicle calls this every step.  NaN fails it.
+        if not all(low <= v <= high for v in where.ravel().tolist()):
+            outside = (where < low) | (where > high) | ~np.isfinite(where)
             first = where[outside].flat[0]
             raise IrregularityError(f"{self.source or 'profile'}: x = {float(first):g} m is outside the profile, "
-                                    f"{self.x[0]:g} to {self.x[-1]:g} m ({np.count_nonzero(outside)} position(s) outside)")
-        return np.interp(where, self.x, self.r)
+                                    f"{low:g} to {high:g} m ({np.count_nonzero(outside)} position(s) outside)")
+        return np.interp(where, *self._table)
 
 
 def fra_spectrum(omega_spatial, track_class: int):
