@@ -49,7 +49,7 @@ class Irregularity:
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(r)) and np.all(np.diff(x) > 0)):
             raise IrregularityError(f"{name}: x must increase strictly and x, r be finite")
         # The fields are read-only views; np.interp gets the writable arrays under them, as
-        # it copies a read-only table whole at every call (200 us for a 40,000-point profile).
+        # it copies a read-only table whole at every call (190 us for a 40,000-point profile).
         object.__setattr__(self, "_table", (x, r))
         for field, a in (("x", x), ("r", r)):
             view = a.view()
