@@ -404,12 +404,12 @@ def _along_path(table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (ahead - behind) / 2, ahead - 2 * table + behind
 
 
-def _tail_deviation(table: np.ndarray, size: int, travel: float = 0.0) -> np.ndarray:
+def _tail_deviation(table: np.ndarray, size: int, travel: float = 0.0, path=None) -> np.ndarray:
     """For starts M = 0, size, 2 size, ..: the largest over the table's rows of the
     absolute deviation of its lags from their block lines (least squares over each block
     of `size` lags from M on; the last block zero-padded, as the kernel is zero beyond its
     lags), plus the travel's terms for `travel` cells a step (see above), relative to the
-    largest absolute row sum."""
+    largest absolute row sum.  `path`: _along_path(table), when the caller has it."""
     rows = table.reshape(-1, table.shape[-1])
     blocks = -(-rows.shape[1] // size)
 
@@ -423,7 +423,7 @@ def _tail_deviation(table: np.ndarray, size: int, travel: float = 0.0) -> np.nda
     slope = (b * u).sum(axis=2, keepdims=True) / (u * u).sum()
     deviation = np.abs(b - b.mean(axis=2, keepdims=True) - slope * u).sum(axis=2)
     if travel:
-        first, second = _along_path(table)
+        first, second = _along_path(table) if path is None else path
         deviation += np.abs(travel * (in_blocks(first) * u).sum(axis=2)
                             + travel ** 2 / 2 * (in_blocks(second) * u * u).sum(axis=2))
     reference = np.abs(rows).sum(axis=1).max()
@@ -437,10 +437,11 @@ def multirate_levels(table: np.ndarray, travel: float = 0.0,
     `travel` cells a step, below `tolerance`; [] when no level pays."""
     lags = table.shape[-1]
     candidates = []
+    path = _along_path(table) if travel else None  # once for every block size: soil kernels are large
     for size in BLOCK_SIZES:
         if 4 * size > lags:
             break
-        below = np.flatnonzero(_tail_deviation(table, size, travel) <= tolerance)
+        below = np.flatnonzero(_tail_deviation(table, size, travel, path) <= tolerance)
         if below.size:
             start = max(int(below[0]) * size, size)
             if start + 2 * size <= lags:
@@ -459,7 +460,8 @@ def multirate_levels(table: np.ndarray, travel: float = 0.0,
 
 def _tail_fits(table: np.ndarray, levels, travel: float = 0.0, tolerance: float = MULTIRATE_TOLERANCE) -> bool:
     """Whether the levels chosen for another table keep this one's error as small."""
-    return all(_tail_deviation(table, size, travel)[-(-start // size):].max(initial=0.0) <= tolerance
+    path = _along_path(table) if travel else None
+    return all(_tail_deviation(table, size, travel, path)[-(-start // size):].max(initial=0.0) <= tolerance
                for start, size in levels)
 
 
