@@ -13,8 +13,9 @@ The sum has two implementations of the same arithmetic: a compiled loop (numba, 
 is installed) and vectorised numpy, which the tests hold equal to rounding.  The compiled
 sum also has a multirate tail (see MULTIRATE_TOLERANCE below): late lags summed over
 blocks of steps, exact for a wheel at rest under a force changing linearly over a block,
-and held by the tests to the plain sum for moving wheels under forces that do not.  The module imports nothing else from the package:
-the track FMU carries it alone, with the kernel tables (any object with the attributes of
+and held by the tests to the plain sum for moving wheels under forces that do not.  The
+module imports nothing else from the package: the track FMU carries it alone, with the
+kernel tables (any object with the attributes of
 :class:`fmu_track.kernel.Kernel`).
 """
 import math
@@ -502,7 +503,8 @@ class _Tail:
                 padded[..., 1:1 + n] = stacked[t, ..., start:start + n]
                 r0, r1 = np.cumsum(padded, axis=-1), np.cumsum(padded * u, axis=-1)
                 total = r0[..., size:] - r0[..., :-size]
-                first = r1[..., size:] - r1[..., :-size] - u[1:1 + total.shape[-1]] * total  # sum of (lag - window start) h
+                # the sum of (lag - the window's first lag) h:
+                first = r1[..., size:] - r1[..., :-size] - u[1:1 + total.shape[-1]] * total
                 c = int(self.col[level])
                 for value, offset in ((total / size, 0), ((first - centre * total) / spread, int(self.moment[level]))):
                     columns = self.tables[t, ..., c + offset:c + offset + size * (k + 1)].reshape(
