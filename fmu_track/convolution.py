@@ -87,8 +87,9 @@ class Convolution:
         # table they would sum less accurately is summed at full rate.
         travel = MULTIRATE_TOP_SPEED * kernel.dt * self._inv_step  # cells a step
         levels = multirate_levels(kernel.tables["displacement"], travel) if self.multirate else []
+        # (The displacement fits its own levels by construction.)
         self._tail_tables = {self._index[name] for name in names if levels and (
-            name == "displacement" or _tail_fits(kernel.tables[name], levels, travel))}  # fit by construction
+            name == "displacement" or _tail_fits(kernel.tables[name], levels, travel))}
         self._tail = _Tail(self._tables, levels, n_sources, sorted(self._tail_tables))
         self.levels = levels
         self._no_levels = np.zeros((7, 0), dtype=np.int64)
