@@ -208,11 +208,12 @@ def _run_scenario(path: Path, show_progress: bool) -> dict:
 
 
 def _run_text(summary: dict) -> str:
+    warnings = "".join(f"\nwarning from FMU {w}" for w in summary.get("fmu_warnings", []))
     return (f"{summary['scenario']}: {summary['steps']} steps of {summary['step_s']:g} s ({summary['algorithm']}), "
             f"peak contact force {summary['peak_contact_force_kn']:.1f} kN, peak rail deflection "
             f"{summary['peak_rail_deflection_mm']:.3f} mm, wall {summary['wall_s']:.1f} s "
             f"({summary['real_time_factor']:.2f} x real time)\nresults: {summary['results_csv']}, plots: "
-            + ", ".join(summary["plots"]))
+            + ", ".join(summary["plots"]) + warnings)
 
 
 def cmd_run(args) -> None:

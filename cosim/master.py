@@ -12,7 +12,7 @@ positions, and the vehicle then settles on the deflected rail.
 import shutil
 import time
 from ctypes import byref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +40,7 @@ class RunResult:
     names: list[str]
     values: np.ndarray  # (n_steps + 1, n_recorded)
     wall_s: float
+    warnings: list = field(default_factory=list)  # what the FMUs logged as warnings
 
     def column(self, fmu: str, variable: str) -> np.ndarray:
         return self.values[:, self.names.index(f"{fmu}.{variable}")]
@@ -59,6 +60,7 @@ class RunResult:
             "peak_rail_deflection_mm": float(max(d.max() for d in deflections) * 1e3) if deflections else None,
             "wall_s": round(self.wall_s, 3),
             "real_time_factor": round(self.wall_s / s.duration, 3),
+            "fmu_warnings": list(self.warnings),
         }
 
 
@@ -77,8 +79,11 @@ class _Unit:
         self.log = log
 
         def logger(component, instance, status, category, message):
+            # fmpy's logger proxy keeps one callback for the whole process, the last one
+            # registered: the FMU is known by the instance name it gives, which is ours.
+            who = instance.decode(errors="replace") if isinstance(instance, bytes) else str(instance or name)
             text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
-            self.log.append(f"{name}: {text}")
+            self.log.append((who, status, text))
 
         # Kept on the instance: the C side calls back into it for as long as the FMU lives.
         self.callbacks = fmi2CallbackFunctions()
@@ -105,8 +110,12 @@ class _Unit:
         try:
             return f(*args)
         except Exception as error:
-            messages = "; ".join(self.log[-3:]) or "no message"
-            raise RunError(f"FMU '{self.name}' failed in {what}: {error} ({messages})") from None
+            raise RunError(f"FMU '{self.name}' failed in {what}: {error} ({_last_messages(self.log)})") from None
+
+
+def _last_messages(log: list) -> str:
+    """The last three messages the FMUs logged, for an error report."""
+    return "; ".join(f"{who}: {text}" for who, _, text in log[-3:]) or "no message"
 
 
 def _prepare(scenario: Scenario, log: list) -> dict:
@@ -175,9 +184,8 @@ class _Exchange:
 
     def _status(self, what: str, status: int) -> None:
         if status > fmi2Warning:
-            messages = "; ".join(self.unit.log[-3:]) or "no message"
             raise RunError(f"FMU '{self.unit.name}' failed in {what}: status {STATUS.get(status, status)} "
-                           f"({messages})")
+                           f"({_last_messages(self.unit.log)})")
 
     def read(self) -> None:
         if len(self.values):
@@ -253,15 +261,15 @@ class _Forecast:
 
 def run(scenario: Scenario, show_progress: bool = True) -> RunResult:
     """Run the scenario; the FMUs are freed whatever happens."""
-    log: list[str] = []
+    log: list[tuple] = []  # (instance, status, message) as the FMUs log them
     units = _prepare(scenario, log)
     try:
-        return _run(scenario, units, show_progress)
+        return _run(scenario, units, log, show_progress)
     finally:
         _free(units)
 
 
-def _run(scenario: Scenario, units: dict, show_progress: bool) -> RunResult:
+def _run(scenario: Scenario, units: dict, log: list, show_progress: bool) -> RunResult:
     recorded = list(dict.fromkeys(scenario.record + scenario.contact_forces + scenario.rail_deflections))
     names = [f"{f}.{v}" for f, v in recorded]
     # Per FMU: the variables it gives for connections and records, and the inputs it takes.
@@ -358,4 +366,5 @@ def _run(scenario: Scenario, units: dict, show_progress: bool) -> RunResult:
     out = np.empty((steps + 1, len(recorded)))
     for _, kept, columns, at in rows:
         out[:, columns] = kept[:, at]
-    return RunResult(scenario, np.arange(steps + 1) * scenario.step, names, out, wall)
+    warnings = [f"{who}: {text}" for who, status, text in log if status == fmi2Warning]  # errors stop the run
+    return RunResult(scenario, np.arange(steps + 1) * scenario.step, names, out, wall, warnings)

@@ -132,6 +132,7 @@ class TrackFmu(Fmi2Slave):
         self._bounds = (config["track_start"], config["track_end"])
         self._past = []  # the wheels' last three positions
         self._initialising = self._settled = False
+        self._warned = False  # about a speed above the multirate tail's, once
         self.delay = 0  # steps the force inputs arrive late: 1 under a Jacobi master
         self._lead = 0  # steps from the newest force to the time of the rail outputs
 
@@ -240,6 +241,12 @@ class TrackFmu(Fmi2Slave):
         speed = self.values["preload_speed"]
         if not (math.isfinite(speed) and speed >= 0):
             return f"preload_speed = {speed!r} m/s: must be a finite speed >= 0"
+        top = self.engine.MULTIRATE_TOP_SPEED
+        if self.conv.levels and speed > top and not self._warned:
+            self._warned = True
+            self.log(f"preload_speed = {speed:g} m/s is above the {top:g} m/s this track FMU's multirate sum was "
+                     f"set up for: its error bound grows as the square of the speed, {(speed / top) ** 2:.2g} times "
+                     "the 1e-3 of the peak it keeps up to that speed", Fmi2Status.warning)
         delay = self.values["input_delay"]
         if delay not in (0.0, 1.0):
             return (f"input_delay = {delay!r}: must be 0 (Gauss-Seidel master, the vehicle first) "

@@ -9,7 +9,7 @@ from fmpy.validation import validate_fmu
 
 from cosim.coupling import vehicle_on_track, write_scenario
 from cosim.fmu_build import build_track_fmu, build_vehicle_fmu, track_kernel
-from cosim.master import run
+from cosim.master import RunError, run
 from cosim.scenario import ScenarioError, load_scenario, parse_scenario
 from cosim.studies import kmh_to_ms
 from fmu_track.convolution import Convolution
@@ -144,6 +144,28 @@ def test_static_contact_forces_carry_the_vehicle_weight(smooth_run):
     # Per rail: half the weight; the smooth run stays at equilibrium over the bay-passing ripple.
     assert abs(total[0] / (v.total_mass * GRAVITY / 2) - 1) < 1e-3
     assert abs(total.mean() / (v.total_mass * GRAVITY / 2) - 1) < 1e-3
+
+
+def test_a_train_faster_than_the_multirate_tail_is_set_up_for_is_warned_of(smooth_run, fmus):
+    """The master hands on what the FMUs log as warnings; the track warns once of a train
+    above MULTIRATE_TOP_SPEED, whose multirate error bound grows as the square of its speed."""
+    result, _ = smooth_run
+    assert result.summary()["fmu_warnings"] == []
+    folder, track, vehicle = fmus
+    text = vehicle_on_track("fast", track.path, vehicle, folder / "fast", 110.0, 20.0, 20 * DT)
+    summary = run(load_scenario(write_scenario(folder / "fast.toml", text)), show_progress=False).summary()
+    assert len(summary["fmu_warnings"]) == 1
+    assert "preload_speed = 110 m/s is above the 100 m/s" in summary["fmu_warnings"][0]
+    assert summary["fmu_warnings"][0].startswith("track: ")
+
+
+def test_a_failing_fmu_is_named_with_its_own_message(fmus):
+    """fmpy keeps one logger callback for the whole process; the master still tells which
+    FMU said what, from the instance name each gives."""
+    folder, track, vehicle = fmus
+    text = vehicle_on_track("off", track.path, vehicle, folder / "off", 40.0, 1e5, 20 * DT)
+    with pytest.raises(RunError, match=r"FMU 'track' failed .*track: .*outside the modelled track"):
+        run(load_scenario(write_scenario(folder / "off.toml", text)), show_progress=False)
 
 
 def test_cosimulation_equals_the_library_stepped_directly(smooth_run, fmus):
