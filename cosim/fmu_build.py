@@ -162,6 +162,7 @@ def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sens
                        f"kernels for a {step:g} s step (memory {kernel.memory:.3f} s).",
         "wheels": wheels, "rail_points": list(sensors.rail_points), "sleepers": list(sensors.sleepers),
         "track_start": track_start, "track_end": track_end, "variables": variables,
+        "multirate": convolution.multirate_plan(kernel),
     }
     buffer = io.BytesIO()
     kernel.save(buffer)

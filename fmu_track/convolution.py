@@ -37,7 +37,9 @@ class Convolution:
     """Force history of a set of wheels and the track's response to it.
 
     `compiled` picks the implementation: None takes the compiled loop when numba is
-    installed, False forces the numpy sum.
+    installed, False forces the numpy sum.  `plan`: the multirate levels and the tables
+    they serve as :func:`multirate_plan` gives them for this kernel (the track FMU ships
+    them); None works them out.
 
     >>> from fmu_track.kernel import build_kernel
     >>> from fmu_track.site import load_site
@@ -49,7 +51,8 @@ class Convolution:
     True
     """
 
-    def __init__(self, kernel, n_sources: int, compiled: bool | None = None, multirate: bool | None = None):
+    def __init__(self, kernel, n_sources: int, compiled: bool | None = None, multirate: bool | None = None,
+                 plan: dict | None = None):
         if compiled and numba is None:
             raise ImportError("the compiled convolution needs numba (pip install numba)")
         self.kernel = kernel
@@ -83,13 +86,12 @@ class Convolution:
         self._free = np.zeros(n_sources)
         self._u = np.zeros(n_sources)
         self._state = np.zeros(2, dtype=np.int64)  # head and steps, for the compiled step
-        # The multirate levels come from the displacement, the table every step sums; a
-        # table they would sum less accurately is summed at full rate.
-        travel = MULTIRATE_TOP_SPEED * kernel.dt * self._inv_step  # cells a step
-        levels = multirate_levels(kernel.tables["displacement"], travel) if self.multirate else []
-        # (The displacement fits its own levels by construction.)
-        self._tail_tables = {self._index[name] for name in names if levels and (
-            name == "displacement" or _tail_fits(kernel.tables[name], levels, travel))}
+        if self.multirate:
+            plan = multirate_plan(kernel) if plan is None else _checked_plan(plan, names, lags)
+        else:
+            plan = {"levels": [], "tables": []}
+        levels = [tuple(level) for level in plan["levels"]]
+        self._tail_tables = {self._index[name] for name in plan["tables"]}
         self._tail = _Tail(self._tables, levels, n_sources, sorted(self._tail_tables))
         self.levels = levels
         self._no_levels = np.zeros((7, 0), dtype=np.int64)
@@ -458,6 +460,39 @@ def multirate_levels(table: np.ndarray, travel: float = 0.0,
         if terms < best_terms:
             best, best_terms = chosen, terms
     return best
+
+
+def multirate_plan(kernel) -> dict:
+    """The multirate levels of a kernel and the tables they serve: {"levels": [[start lag,
+    block size], ..], "tables": [names]}.  The levels come from the displacement, the table
+    every step sums; a table they would sum less accurately is summed at full rate."""
+    travel = MULTIRATE_TOP_SPEED * kernel.dt * kernel.phases.size / kernel.spacing  # cells a step
+    levels = multirate_levels(kernel.tables["displacement"], travel)
+    # (The displacement fits its own levels by construction.)
+    tables = [name for name in kernel.tables if levels and (
+        name == "displacement" or _tail_fits(kernel.tables[name], levels, travel))]
+    return {"levels": [[int(start), int(size)] for start, size in levels], "tables": tables}
+
+
+def _checked_plan(plan, names, lags: int) -> dict:
+    """A plan from elsewhere (a track FMU's configuration) checked against the kernel."""
+    try:
+        levels = [(int(start), int(size)) for start, size in plan["levels"]]
+        tables = [str(name) for name in plan["tables"]]
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"multirate plan {plan!r}: must be {{'levels': [[start lag, block size], ..], "
+                         "'tables': [table names]}") from None
+    for k, (start, size) in enumerate(levels):
+        earlier = levels[k - 1] if k else None
+        if not (size in BLOCK_SIZES and start >= size and start + 2 * size <= lags
+                and (earlier is None or (size > earlier[1] and start >= earlier[0] + size))):
+            raise ValueError(f"multirate plan: level {[start, size]} does not fit a kernel of {lags} lags after "
+                             f"{list(earlier) if earlier else 'none'} (block sizes {BLOCK_SIZES}, each level a "
+                             "block of its own past the one before, two blocks before the kernel's end)")
+    unknown = sorted(set(tables) - set(names))
+    if unknown or (levels and "displacement" not in tables):
+        raise ValueError(f"multirate plan: tables {tables} must be among {names} and hold the displacement")
+    return {"levels": levels, "tables": tables if levels else []}
 
 
 def _tail_fits(table: np.ndarray, levels, travel: float = 0.0, tolerance: float = MULTIRATE_TOLERANCE) -> bool:

@@ -124,7 +124,8 @@ class TrackFmu(Fmi2Slave):
         self._parameters = {vr for vr, var in self.vars.items() if var.causality == Fmi2Causality.parameter}
         self.failed = False
         self._running = False  # initialisation has ended
-        self.conv = self.engine.Convolution(self.kernel, self.n)
+        # The multirate levels were worked out when the FMU was built (seconds for a soil kernel).
+        self.conv = self.engine.Convolution(self.kernel, self.n, plan=config.get("multirate"))
         self.engine.warm_up(self.n)  # compile now, not in the master's first steps
         self.kernel.tables.clear()  # the convolution holds its own (padded) copy: soil kernels are large
         self._stale = set()

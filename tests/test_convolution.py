@@ -4,7 +4,7 @@ made of pushes and sums, and the multirate tail against the plain sum."""
 import numpy as np
 import pytest
 
-from fmu_track.convolution import Convolution
+from fmu_track.convolution import Convolution, multirate_plan
 from fmu_track.kernel import build_kernel
 from fmu_track.site import load_site
 
@@ -160,6 +160,24 @@ def test_the_multirate_response_is_continuous_in_the_receiver_position(kernel):
     for ahead in (0, 1):
         below, above = (conv.response("displacement", edges + shift, ahead) for shift in (-1e-9, 1e-9))
         assert np.abs(above - below).max() <= 1e-7 * np.abs(below).max()
+
+
+def test_a_plan_given_is_the_plan_worked_out_and_a_bad_one_is_refused(kernel):
+    """The track FMU ships its multirate plan; the convolution given it sums as the one that
+    works it out, and a plan that does not fit the kernel is refused with the reason."""
+    pytest.importorskip("numba")
+    plan = multirate_plan(kernel)
+    assert plan["levels"] and plan["tables"] == ["displacement"]
+    worked, given = Convolution(kernel, 4), Convolution(kernel, 4, plan=plan)
+    assert given.levels == worked.levels and given._tail_tables == worked._tail_tables
+    runs = [wheels_run(kernel, c, 2 * kernel.lags, np.random.default_rng(7))[0] for c in (worked, given)]
+    assert np.array_equal(*runs)
+    for bad, reason in (({"levels": [[4, 3]], "tables": ["displacement"]}, "does not fit"),
+                        ({"levels": [[kernel.lags, 4]], "tables": ["displacement"]}, "does not fit"),
+                        ({"levels": plan["levels"], "tables": ["velocity"]}, "hold the displacement"),
+                        ({"levels": plan["levels"]}, "must be")):
+        with pytest.raises(ValueError, match=reason):
+            Convolution(kernel, 4, plan=bad)
 
 
 def test_warm_up_compiles_what_a_run_then_uses(kernel):
