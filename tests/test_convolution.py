@@ -104,7 +104,7 @@ def test_the_compiled_step_is_the_step_made_of_pushes_and_sums(kernel):
 
 def test_the_multirate_tail_keeps_the_plain_sum(kernel):
     """Against the plain sum: the levels are in use, the displacements of a run with varying
-    speed and force stay within 1e-3 of the peak (measured 4.6e-4 here, 6.5e-5 on the 1e-4 s
+    speed and force stay within 1e-3 of the peak (measured 4.1e-4 here, 1.3e-4 on the 1e-4 s
     Kingston kernel), and what the levels do not serve (the velocity table, which they do not
     fit, and a response further ahead than the full-rate lags) is the plain sum exactly."""
     pytest.importorskip("numba")
