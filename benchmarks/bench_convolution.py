@@ -6,8 +6,9 @@ For the kernels of kingston-site1 at 1e-4 s (and with --soil those of kingston-s
 at the local level, read from build/cache or built, some 200 s; with --kernel any saved
 kernel file, such as a coupled-level one from the cache): the multirate levels, the
 time of one Convolution.advance (4 wheels moving on at 50 m/s, best of 3 x 2000 steps)
-with and without the tail, and the largest difference of the two over a run of wheels accelerating under forces
-with 60 and 180 Hz parts and 5 % white noise, relative to the largest displacement.
+with and without the tail, and the largest difference of the two over a run of wheels
+accelerating under forces with 60 and 180 Hz parts and 5 % white noise, relative to the
+largest displacement.
 Figures go to docs/benchmarks.md by hand, with the machine and the date.
 """
 import argparse

@@ -448,18 +448,26 @@ def multirate_levels(table: np.ndarray, travel: float = 0.0,
         below = np.flatnonzero(_tail_deviation(table, size, travel, path) <= tolerance)
         if below.size:
             start = max(int(below[0]) * size, size)
-            if start + 2 * size <= lags:
+            if _level_fits(start, size, lags):
                 candidates.append((start, size))
     best, best_terms = [], lags
     for mask in range(1, 2 ** len(candidates)):
         chosen = [c for i, c in enumerate(candidates) if mask >> i & 1]
-        if any(b[0] < a[0] + b[1] for a, b in zip(chosen, chosen[1:])):
-            continue  # a level must start at least a block of its own after the one before
+        if not all(_level_fits(*b, lags, a) for a, b in zip(chosen, chosen[1:])):
+            continue
         ends = [c[0] for c in chosen[1:]] + [lags]
         terms = chosen[0][0] + BLOCK_COST * sum(-(-(end - start) // size) for (start, size), end in zip(chosen, ends))
         if terms < best_terms:
             best, best_terms = chosen, terms
     return best
+
+
+def _level_fits(start: int, size: int, lags: int, earlier=None) -> bool:
+    """The rules every level keeps: a block size of BLOCK_SIZES, a start at least a block
+    in and two blocks before the kernel's end, and, after an `earlier` level, larger blocks
+    starting at least a block of their own past its start."""
+    return (size in BLOCK_SIZES and size <= start and start + 2 * size <= lags
+            and (earlier is None or (size > earlier[1] and start >= earlier[0] + size)))
 
 
 def multirate_plan(kernel) -> dict:
@@ -484,8 +492,7 @@ def _checked_plan(plan, names, lags: int) -> dict:
                          "'tables': [table names]}") from None
     for k, (start, size) in enumerate(levels):
         earlier = levels[k - 1] if k else None
-        if not (size in BLOCK_SIZES and start >= size and start + 2 * size <= lags
-                and (earlier is None or (size > earlier[1] and start >= earlier[0] + size))):
+        if not _level_fits(start, size, lags, earlier):
             raise ValueError(f"multirate plan: level {[start, size]} does not fit a kernel of {lags} lags after "
                              f"{list(earlier) if earlier else 'none'} (block sizes {BLOCK_SIZES}, each level a "
                              "block of its own past the one before, two blocks before the kernel's end)")
