@@ -14,6 +14,7 @@ from vehicle_models import dynamics
 from vehicle_models.contact import DEFAULT_C_H, hertz_stiffness, static_compression
 from vehicle_models.dynamics import (ContactNotConverged, Motion, VehicleDynamics, linear_contact_forces,
                                      solve_contact)
+from vehicle_models.irregularity import IrregularityError, RailIrregularity, harmonic, synthesize
 from vehicle_models.vehicle import VehicleError, gravity_loads, load_vehicle, matrices, packaged_vehicles
 
 G = 9.80665
@@ -292,6 +293,30 @@ def test_the_compiled_step_equals_the_numpy_step_through_loss_of_contact(loco):
     assert airborne > 10  # the run went through loss of contact
 
 
+def test_the_compiled_step_evaluates_profile_and_roughness_as_numpy_does(loco):
+    """The compiled step finds the wheels and the irregularity under them itself: an
+    accelerating vehicle over a scaled FRA profile plus a short roughness, against the
+    numpy step; past the profile's end it stops, and numpy names the position."""
+    pytest.importorskip("numba")
+    rail = RailIrregularity(synthesize(4, 200.0, 0.05, seed=3), scale=0.7, amplitude=2e-5, wavelength=0.08)
+    x0 = 20.0
+    runs = [VehicleDynamics(loco, 1e-4, Motion(x0, 40.0, 3.0), irregularity=rail, compliance=2e-10, compiled=c)
+            for c in (True, False)]
+    for dyn in runs:
+        dyn.equilibrate(np.zeros(4))
+    for k in range(2000):
+        held = [dyn.step(np.full(4, 1e-6 * np.sin(0.003 * k))) for dyn in runs]
+        assert np.allclose(held[0], held[1], rtol=1e-9)
+    assert np.allclose(runs[0].wheel_positions(), runs[1].wheel_positions(), rtol=0, atol=1e-12)
+    assert np.allclose(runs[0].irregularity_now(), rail.at(runs[1].wheel_positions()), rtol=1e-12, atol=1e-18)
+    assert np.allclose(runs[0].q, runs[1].q, rtol=1e-8, atol=1e-12 * np.abs(runs[1].q).max())
+    near_end = VehicleDynamics(loco, 1e-3, Motion(200.0 - loco.wheelset_offsets()[0] - 0.03, 40.0), irregularity=rail)
+    assert not near_end.try_step(np.zeros(4))  # the leading wheel would pass x = 200 m
+    with pytest.raises(IrregularityError, match=r"x = 200.01 m is outside the profile"):
+        near_end.step(np.zeros(4))
+    assert near_end.steps == 0
+
+
 # --- the contact solver ----------------------------------------------------------------------
 
 @pytest.mark.parametrize("seed", range(5))
@@ -423,8 +448,10 @@ def test_warm_up_compiles_the_step_a_run_then_uses():
     pytest.importorskip("numba")
     from vehicle_models import compiled
     compiled.warm_up()
-    before = len(compiled.advance.signatures)
-    dyn = VehicleDynamics(load_vehicle("acela-coach"), 1e-4, Motion(0.0, 40.0), compliance=2e-10)
-    dyn.equilibrate(np.zeros(4))
-    dyn.step(np.zeros(4))
-    assert len(compiled.advance.signatures) == before
+    before = len(compiled.travel.signatures)
+    for irregularity in (None, RailIrregularity(harmonic(1e-4, 2.0, length=100.0), 0.5, 1e-6, 0.05)):
+        dyn = VehicleDynamics(load_vehicle("acela-coach"), 1e-4, Motion(20.0, 40.0), irregularity=irregularity,
+                              compliance=2e-10)
+        dyn.equilibrate(np.zeros(4))
+        assert dyn.try_step(np.zeros(4))  # taken by the compiled step
+    assert len(compiled.travel.signatures) == before

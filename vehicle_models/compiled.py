@@ -1,11 +1,12 @@
 """The vehicle's step, as loops a compiler can take: the Newton iteration of the contact
-solve and the whole Newmark step around it.
+solve, the whole Newmark step around it, and the step of a moving vehicle (its wheel
+positions and the rail irregularity under them, then the Newmark step) in one call.
 
 The same arithmetic as :func:`vehicle_models.dynamics.solve_contact` (which documents
 the method: Newton on the compressions, a backtracking line search, the same convergence
 test) and :meth:`vehicle_models.dynamics.VehicleDynamics.step`.  Compiled with numba when
 numba is installed; the tests hold it equal to the numpy code.  Without numba `newton`
-and `advance` are None and the numpy code runs.
+and `travel` are None and the numpy code runs.
 """
 import math
 
@@ -162,16 +163,79 @@ def _advance(q, qd, qdd, p0, free, r_next, predict, predict_gravity, flex, compl
     return converged
 
 
+# The state of the vehicle in one vector, so that a step reads one array and writes another:
+# q, qd, qdd (10 each), then per wheel P, delta, u, the held force, x and r (4 each), then
+# the number of steps taken.
+STATE = {"q": slice(0, 10), "qd": slice(10, 20), "qdd": slice(20, 30), "p": slice(30, 34),
+         "delta": slice(34, 38), "u": slice(38, 42), "held": slice(42, 46), "x": slice(46, 50),
+         "r": slice(50, 54), "steps": 54}
+STATE_SIZE = 55
+# What the step is given, in one vector (PARAMETERS[name] is its index; offsets take 4).
+PARAMETERS = {"dt": 0, "c_h": 1, "stiffness": 2, "base_force": 3, "iterations": 4, "eps": 5, "t0": 6, "x0": 7,
+              "speed": 8, "acceleration": 9, "offsets": 10, "r_given": 14, "scale": 15, "amplitude": 16,
+              "wavenumber": 17}
+PARAMETER_SIZE = 18
+# travel's answers other than TAKEN: the step is left to the numpy code, which says why.
+TAKEN, NOT_CONVERGED, RAIL_NOT_FINITE, OUTSIDE_PROFILE, REVERSING = range(5)
+
+
+# The indices as the compiled step reads them (numba takes global integers as constants).
+_Q, _QD, _QDD, _P, _X, _R = (STATE[k].start for k in ("q", "qd", "qdd", "p", "x", "r"))
+_STEPS = STATE["steps"]
+(_DT, _C_H, _STIFFNESS, _BASE_FORCE, _ITERATIONS, _EPS, _T0, _X0, _SPEED, _ACCELERATION, _OFFSETS, _R_GIVEN, _SCALE,
+ _AMPLITUDE, _WAVENUMBER) = PARAMETERS.values()
+
+
+def _travel(s, new, free, system, contact, params, profile_x, profile_r) -> int:
+    """The step of VehicleDynamics from state `s` into `new` (layout STATE), the rail's free
+    displacement `free` given: the wheel positions at the step's end from the prescribed
+    motion, the irregularity there (scale x the profile plus the harmonic, unless r_given:
+    then new's r is the caller's), then the Newmark step.  system is [predict |
+    predict_gravity | flex] (10, 35), contact [compliance | coupling] (4, 8).  Returns TAKEN,
+    or why not, with `s` untouched."""
+    n, w = 10, free.size
+    for i in range(w):
+        if not math.isfinite(free[i]):
+            return RAIL_NOT_FINITE
+    h, speed, acceleration = params[_DT], params[_SPEED], params[_ACCELERATION]
+    t = params[_T0] + (s[_STEPS] + 1.0) * h
+    # Motion.position and its test for a train that would reverse, in the same arithmetic.
+    if speed + acceleration * t < -1e-12 * (abs(speed) + abs(acceleration * t)):
+        return REVERSING
+    centre = params[_X0] + speed * t + 0.5 * acceleration * t * t
+    for i in range(w):
+        x = centre + params[_OFFSETS + i]
+        new[_X + i] = x
+        if params[_R_GIVEN] == 0.0:
+            r = 0.0
+            if profile_x.size:
+                if not (profile_x[0] <= x <= profile_x[-1]):
+                    return OUTSIDE_PROFILE
+                r = params[_SCALE] * np.interp(x, profile_x, profile_r)
+            if params[_AMPLITUDE] != 0.0:
+                r += params[_AMPLITUDE] * math.cos(params[_WAVENUMBER] * x)
+            new[_R + i] = r
+    if not _advance(s[_Q:_Q + n], s[_QD:_QD + n], s[_QDD:_QDD + n], s[_P:_P + w], free, new[_R:_R + w],
+                    system[:, 0:3 * n], system[:, 3 * n], system[:, 3 * n + 1:3 * n + 1 + w], contact[:, 0:w],
+                    contact[:, w:2 * w], h, params[_C_H], params[_STIFFNESS], params[_BASE_FORCE],
+                    int(params[_ITERATIONS]), params[_EPS], new[_Q:_Q + 3 * n].reshape((3, n)),
+                    new[_P:_P + 4 * w].reshape((4, w))):
+        return NOT_CONVERGED
+    new[_STEPS] = s[_STEPS] + 1.0
+    return TAKEN
+
+
 def warm_up() -> None:
     """Compile the step, or load it from numba's cache, on a free wheelset-like system of
     the right kinds and shapes: the first step of a run then costs what the others do."""
-    if advance is None:
+    if travel is None:
         return
-    n, w = 10, 4
-    coupling = np.eye(w) * 1e-9
-    advance(np.zeros(n), np.zeros(n), np.zeros(n), np.full(w, 1e5), np.zeros(w), np.zeros(w), np.zeros((n, 3 * n)),
-            np.zeros(n), np.zeros((n, w)), coupling.copy(), coupling, 1e-4, 9.4e10, 1.4e9, 1e-3, 20, 2.2e-16,
-            np.empty((3, n)), np.empty((4, w)))
+    params = np.zeros(PARAMETER_SIZE)
+    params[:6] = 1e-4, 9.4e10, 1.4e9, 1e-3, 20, 2.2e-16
+    state = np.zeros(STATE_SIZE)
+    state[30:34] = 1e5
+    contact = np.hstack([np.eye(4), np.eye(4)]) * 1e-9
+    travel(state, np.zeros(STATE_SIZE), np.zeros(4), np.zeros((10, 35)), contact, params, np.zeros(0), np.zeros(0))
 
 
 if numba is not None:
@@ -180,6 +244,7 @@ if numba is not None:
     _cache = __name__ == "vehicle_models.compiled"
     _hertz, _residual, _dot, _solve = (numba.njit(f, cache=_cache) for f in (_hertz, _residual, _dot, _solve))
     newton = _newton = numba.njit(_newton, cache=_cache)
-    advance = numba.njit(_advance, cache=_cache)
+    _advance = numba.njit(_advance, cache=_cache)
+    travel = numba.njit(_travel, cache=_cache)
 else:
-    newton = advance = None
+    newton = travel = None

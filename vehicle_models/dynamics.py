@@ -42,7 +42,8 @@ import scipy.linalg
 from scipy.linalg.lapack import dgesv
 
 from .contact import DEFAULT_C_H, hertz_force, hertz_stiffness, static_compression
-from .compiled import advance, newton
+from .compiled import PARAMETER_SIZE, PARAMETERS, STATE, STATE_SIZE, TAKEN, newton, travel
+from .irregularity import Irregularity, RailIrregularity
 from .vehicle import (BODY, WHEELSETS, Vehicle, VehicleError, gravity_loads, matrices,
                       static_wheel_forces, wheel_receptance)
 
@@ -313,7 +314,6 @@ class VehicleDynamics:
         self.dt, self.c_h, self.t0 = float(dt), float(c_h), float(t0)
         motion.speed_at(self.t0)
         self._r = _irregularity_function(irregularity)
-        self._now = None  # (wheel positions, irregularity) of the current time, from the last step
         self._offsets = vehicle.wheelset_offsets()
         self._m, self._c, self._k = matrices(vehicle)
         self._gravity = gravity_loads(vehicle)
@@ -331,17 +331,33 @@ class VehicleDynamics:
         self._predict = inverse @ np.hstack([-self._k, 4 / h * self._m + self._c, self._m])
         self._predict_gravity = inverse @ self._gravity
         # Increment per newton of per-wheel contact force: the wheelset feels 2 P, upward.
-        self._flex = np.ascontiguousarray(2 * inverse[:, WHEELSETS])  # C order, as the compiled step is warmed up
+        self._flex = 2 * inverse[:, WHEELSETS]
+        self._system = np.hstack([self._predict, self._predict_gravity[:, None], self._flex])
+        self._params = np.zeros(PARAMETER_SIZE)
+        self._set_parameters(irregularity)
         self.compliance = compliance
 
-        self._steps = 0
-        self._q = np.zeros(10)
-        self._qd = np.zeros(10)
-        self._qdd = np.zeros(10)
-        self._p = np.zeros(N_WHEELS)
-        self._delta = np.zeros(N_WHEELS)
-        self._u = np.zeros(N_WHEELS)
+        # The state (layout compiled.STATE) and the buffer the next step writes into.
+        self._s, self._next = np.zeros(STATE_SIZE), np.zeros(STATE_SIZE)
         self.equilibrate(np.zeros(N_WHEELS))
+
+    def _set_parameters(self, irregularity) -> None:
+        """What the compiled step is given; an irregularity it cannot evaluate itself (a
+        callable) is evaluated here and handed in (r_given)."""
+        p, at = self._params, PARAMETERS
+        p[at["dt"]], p[at["c_h"]], p[at["stiffness"]], p[at["eps"]] = self.dt, self.c_h, self._contact_stiffness, _EPS
+        p[at["t0"]], p[at["x0"]] = self.t0, self.motion.x0
+        p[at["speed"]], p[at["acceleration"]] = self.motion.speed, self.motion.acceleration
+        p[at["offsets"]:at["offsets"] + N_WHEELS] = self._offsets
+        if isinstance(irregularity, Irregularity):
+            irregularity = RailIrregularity(irregularity)
+        self._profile = np.zeros(0), np.zeros(0)
+        self._r_given = irregularity is not None and not isinstance(irregularity, RailIrregularity)
+        p[at["r_given"]] = float(self._r_given)
+        if isinstance(irregularity, RailIrregularity):
+            p[at["scale"]], p[at["amplitude"]] = irregularity.scale, irregularity.amplitude
+            p[at["wavenumber"]] = irregularity.wavenumber
+            self._profile = irregularity.profile_table
 
     # --- configuration ---------------------------------------------------------------
 
@@ -375,63 +391,69 @@ class VehicleDynamics:
         # Compression lost per newton of P^{n+1}: the wheelset rises by flex, the rail falls by
         # half the compliance (the held force is the average of the step's end forces).
         self._coupling = self._flex[WHEELSETS] + matrix / 2
+        self._contact = np.hstack([matrix, self._coupling])
 
     # --- state -----------------------------------------------------------------------
 
     @property
     def time(self) -> float:
         """Current time t_n = t0 + n dt (s), computed, not accumulated."""
-        return self.t0 + self._steps * self.dt
+        return self.t0 + self.steps * self.dt
 
     @property
     def steps(self) -> int:
-        return self._steps
+        return int(self._s[STATE["steps"]])
 
     @property
     def q(self) -> np.ndarray:
         """Displacements (10,) in the DOF order of vehicle_models.vehicle (m, rad; downward)."""
-        return self._q.copy()
+        return self._s[STATE["q"]].copy()
 
     @property
     def qd(self) -> np.ndarray:
-        return self._qd.copy()
+        return self._s[STATE["qd"]].copy()
 
     @property
     def qdd(self) -> np.ndarray:
-        return self._qdd.copy()
+        return self._s[STATE["qdd"]].copy()
 
     @property
     def contact_force(self) -> np.ndarray:
         """P at the current time, per wheel on the modelled rail (N, compression positive)."""
-        return self._p.copy()
+        return self._s[STATE["p"]].copy()
 
     @property
     def compression(self) -> np.ndarray:
         """delta = z_w - u - r at the current time (m); <= 0 where the wheel is off the rail."""
-        return self._delta.copy()
+        return self._s[STATE["delta"]].copy()
 
     @property
     def in_contact(self) -> np.ndarray:
-        return self._delta > 0
+        return self._s[STATE["delta"]] > 0
 
     @property
     def rail_displacement(self) -> np.ndarray:
         """u under each wheel at the current time (m, downward), as the contact saw it."""
-        return self._u.copy()
+        return self._s[STATE["u"]].copy()
 
     @property
     def wheel_displacement(self) -> np.ndarray:
-        return self._q[WHEELSETS].copy()
+        return self._s[STATE["q"]][WHEELSETS].copy()
+
+    def write_state(self, into: np.ndarray, slots, entries) -> None:
+        """into[slots] = the state vector's entries (layout compiled.STATE): a caller's
+        outputs in one indexing, as the vehicle FMU takes them every step."""
+        into[slots] = self._s[entries]
 
     @property
     def car_body_acceleration(self) -> float:
         """Car-body bounce acceleration (m/s^2, downward) at its centre."""
-        return float(self._qdd[0])
+        return float(self._s[STATE["qdd"]][0])
 
     @property
     def bogie_accelerations(self) -> np.ndarray:
         """Bounce accelerations of bogies 1 and 2 (m/s^2, downward)."""
-        return self._qdd[[2, 4]].copy()
+        return self._s[STATE["qdd"]][[2, 4]].copy()
 
     @property
     def static_wheel_forces(self) -> np.ndarray:
@@ -440,15 +462,13 @@ class VehicleDynamics:
 
     def wheel_positions(self, t: float | None = None) -> np.ndarray:
         """Positions x (m) of wheels 1 to 4 at time t (default: the current time)."""
-        if t is None and self._now is not None:
-            return self._now[0].copy()
-        return self.motion.position(self.time if t is None else t) + self._offsets
+        if t is None:
+            return self._s[STATE["x"]].copy()
+        return self.motion.position(t) + self._offsets
 
     def irregularity_now(self) -> np.ndarray:
         """The irregularity r (m, downward) under wheels 1 to 4 at the current time."""
-        if self._now is not None:
-            return self._now[1].copy()
-        return self._irregularity(self.wheel_positions())
+        return self._s[STATE["r"]].copy()
 
     def _irregularity(self, x: np.ndarray) -> np.ndarray:
         if self._r is None:
@@ -470,7 +490,9 @@ class VehicleDynamics:
         Newton on all ten DOFs from the statically determinate answer (each wheel carrying
         its static force), so a vehicle that is not determinate is handled too."""
         u = _wheel_vector(rail_displacement, "rail_displacement")
-        base = u + self._irregularity(self.wheel_positions())
+        x = self.motion.position(self.time) + self._offsets
+        r = self._irregularity(x)
+        base = u + r
         k, f = self._k, self._gravity
         q = np.zeros(10)
         q[WHEELSETS] = base + static_compression(self._static, self.c_h)
@@ -496,9 +518,14 @@ class VehicleDynamics:
                                f"(force residual {np.abs(residual).max():.3g} N)")
         if np.any(p <= 0):
             raise VehicleError(f"equilibrate at t = {self.time:g} s: a wheel leaves the rail (forces {p.tolist()} N)")
-        self._q, self._qd, self._qdd = q, np.zeros(10), np.zeros(10)
-        self._p, self._delta, self._u = p, delta, u.copy()
-        self._now = None
+        self._set_state(q, np.zeros(10), np.zeros(10), p, delta, u, x, r)
+
+    def _set_state(self, q, qd, qdd, p, delta, u, x, r) -> None:
+        s = self._s
+        for name, value in (("q", q), ("qd", qd), ("qdd", qdd), ("p", p), ("delta", delta), ("u", u), ("x", x),
+                            ("r", r)):
+            s[STATE[name]] = value
+        s[STATE["held"]] = p  # at rest, or as if the last step had held the force it ends with
 
     def set_state(self, q, qd, rail_displacement) -> None:
         """Start from displacements q and velocities qd (10,) with the rail displaced by
@@ -508,13 +535,13 @@ class VehicleDynamics:
         if q.shape != (10,) or qd.shape != (10,) or not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
             raise VehicleError(f"set_state: q and qd must be 10 finite numbers each; shapes {q.shape}, {qd.shape}")
         u = _wheel_vector(rail_displacement, "rail_displacement")
-        delta = q[WHEELSETS] - u - self._irregularity(self.wheel_positions())
+        x = self.motion.position(self.time) + self._offsets
+        r = self._irregularity(x)
+        delta = q[WHEELSETS] - u - r
         p = hertz_force(delta, self.c_h)
         load = self._gravity - self._c @ qd - self._k @ q
         load[WHEELSETS] -= 2 * p
-        self._q, self._qd, self._qdd = q.copy(), qd.copy(), np.linalg.solve(self._m, load)
-        self._p, self._delta, self._u = p, delta, u.copy()
-        self._now = None
+        self._set_state(q, qd, np.linalg.solve(self._m, load), p, delta, u, x, r)
 
     # --- the step --------------------------------------------------------------------
 
@@ -523,44 +550,52 @@ class VehicleDynamics:
         t_{n+1} due to earlier steps (m, downward); returns F^n = (P^n + P^{n+1}) / 2 (N per
         wheel), the force the track holds over [t_n, t_{n+1}) at the positions of t_n.  A
         step that fails leaves the state as it was."""
-        free = rail_free
-        # The quick test first: the step is taken every communication step.
-        if not (type(free) is np.ndarray and free.shape == (N_WHEELS,) and free.dtype == float
-                and all(map(math.isfinite, free.tolist()))):
-            free = _wheel_vector(rail_free, "rail_free")
-        t_next = self.t0 + (self._steps + 1) * self.dt
+        if self.try_step(rail_free):
+            return self._s[STATE["held"]].copy()
+        return self._numpy_step(rail_free)
+
+    def try_step(self, rail_free) -> bool:
+        """The step in one compiled call, if it can be taken so; False leaves the state as it
+        was, and :meth:`step` then takes it in numpy and says what is wrong, if anything."""
+        if not (travel is not None and self.compiled and type(rail_free) is np.ndarray
+                and rail_free.shape == (N_WHEELS,) and rail_free.dtype == float):
+            return False
+        s, new, p = self._s, self._next, self._params
+        # Read at every step, as they are module settings.
+        p[PARAMETERS["iterations"]], p[PARAMETERS["base_force"]] = NEWTON_ITERATIONS, FORCE_TOLERANCE * self._force_scale
+        if self._r_given:
+            x = self.motion.position(self.t0 + (self.steps + 1) * self.dt) + self._offsets
+            new[STATE["r"]] = self._irregularity(x)
+        if travel(s, new, rail_free, self._system, self._contact, p, *self._profile) != TAKEN:
+            return False
+        self._s, self._next = new, s
+        return True
+
+    def _numpy_step(self, rail_free) -> np.ndarray:
+        free = _wheel_vector(rail_free, "rail_free")
+        s, new, h = self._s, self._next, self.dt
+        q, qd, qdd, p0 = (s[STATE[k]] for k in ("q", "qd", "qdd", "p"))
+        t_next = self.t0 + (self.steps + 1) * h
         x_next = self.motion.position(t_next) + self._offsets
         r_next = self._irregularity(x_next)
-        h = self.dt
-        if advance is not None and self.compiled:
-            body, wheels = np.empty((3, 10)), np.empty((4, N_WHEELS))
-            if advance(self._q, self._qd, self._qdd, self._p, free, r_next, self._predict, self._predict_gravity,
-                       self._flex, self._compliance_matrix, self._coupling, h, self.c_h, self._contact_stiffness,
-                       FORCE_TOLERANCE * self._force_scale, NEWTON_ITERATIONS, _EPS, body, wheels):
-                # else the numpy step below, with its fallback
-                self._q, self._qd, self._qdd = body
-                self._p, self._delta, self._u, held = wheels
-                self._steps += 1
-                self._now = (x_next, r_next)
-                return held
-        increment = self._predict_gravity + self._predict @ np.concatenate([self._q, self._qd, self._qdd])
+        increment = self._predict_gravity + self._predict @ s[:30]
         # The compression at t_{n+1} if P^{n+1} were zero; the coupling takes it from there.
-        a = (self._q[WHEELSETS] + increment[WHEELSETS] - free
-             - self._compliance_matrix @ self._p / 2 - r_next)
+        a = q[WHEELSETS] + increment[WHEELSETS] - free - self._compliance_matrix @ p0 / 2 - r_next
         try:
-            delta, p = solve_contact(a, self._coupling, self.c_h, self._force_scale, start=self._p,
+            delta, p = solve_contact(a, self._coupling, self.c_h, self._force_scale, start=p0,
                                      compiled=self.compiled and newton is not None)
         except ContactNotConverged as exc:
             raise ContactNotConverged(f"step from t = {self.time:.9g} s to {t_next:.9g} s: {exc}") from None
         increment -= self._flex @ p
-        held = (self._p + p) / 2
-        self._qdd = 4 / h ** 2 * increment - 4 / h * self._qd - self._qdd
-        self._qd = 2 / h * increment - self._qd
-        self._q = self._q + increment
-        self._p, self._delta = p, delta
-        self._u = free + self._compliance_matrix @ held
-        self._steps += 1
-        self._now = (x_next, r_next)
+        held = (p0 + p) / 2
+        new[STATE["qdd"]] = 4 / h ** 2 * increment - 4 / h * qd - qdd
+        new[STATE["qd"]] = 2 / h * increment - qd
+        new[STATE["q"]] = q + increment
+        new[STATE["p"]], new[STATE["delta"]], new[STATE["held"]] = p, delta, held
+        new[STATE["u"]] = free + self._compliance_matrix @ held
+        new[STATE["x"]], new[STATE["r"]] = x_next, r_next
+        new[STATE["steps"]] = s[STATE["steps"]] + 1
+        self._s, self._next = new, s
         return held
 
 

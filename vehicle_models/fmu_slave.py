@@ -75,6 +75,7 @@ class VehicleFmu(Fmi2Slave):
         specs = config["variables"]
         fields = list(dict.fromkeys(m[2] for m in map(WHEEL_VARIABLE.match, (v["name"] for v in specs)) if m))
         self._flat = np.zeros(4 * len(fields) + len(specs))
+        self._wheel_slot = {f: 4 * k for k, f in enumerate(fields)}
         self.wheel = {f: self._flat[4 * k:4 * (k + 1)] for k, f in enumerate(fields)}
         slots, scalars = [], {}
         for spec in specs:
@@ -99,6 +100,8 @@ class VehicleFmu(Fmi2Slave):
         self._writes = {}  # per tuple of value references set: their slots
         self._parameters = {vr for vr, var in self.vars.items() if var.causality == Fmi2Causality.parameter}
         self._running = False  # initialisation has ended
+        self._quick = False  # do_step's quick path is open (from the end of initialisation)
+        self._rail_in = self.wheel["rail_free_displacement"]
 
     def get_real(self, vrs):
         if self._initialising and not self._settled:
@@ -143,21 +146,19 @@ class VehicleFmu(Fmi2Slave):
         # pythonfmu turns an exception in initialisation into fmi2Fatal, so nothing is
         # raised: the error is logged and every later doStep is refused (fmi2Discard).
         self.failed = True
+        self._quick = False
         self.log(message, Fmi2Status.error)
         return False
 
     def _roughness(self):
-        """r(x) (m, downward) from the parameters as they stand, None for a smooth rail: made
-        once per run, as the step calls it every step."""
+        """The irregularity the wheels meet, from the parameters as they stand (None for a
+        smooth rail): a RailIrregularity, which the compiled step evaluates itself."""
         v = self.values
         scale, amplitude = v["irregularity_scale"], v["roughness_amplitude"]
-        k = 2 * math.pi / v["roughness_wavelength"]
         profile = self.profile if self.profile is not None and scale != 0 else None
-        if profile is None:
-            return None if amplitude == 0 else lambda x: amplitude * np.cos(k * x)
-        if amplitude == 0:
-            return lambda x: scale * profile.at(x)
-        return lambda x: scale * profile.at(x) + amplitude * np.cos(k * x)
+        if profile is None and amplitude == 0:
+            return None
+        return self.lib.irregularity.RailIrregularity(profile, scale, amplitude, v["roughness_wavelength"])
 
     def _parameters_problem(self) -> str | None:
         v = self.values
@@ -203,9 +204,6 @@ class VehicleFmu(Fmi2Slave):
         static = self.dynamics.static_wheel_forces
         for field in ("static_force", "force", "contact_force"):
             self.wheel[field][:] = static
-        self._positions()
-
-    def _positions(self):
         self.wheel["position"][:] = self.dynamics.wheel_positions()
         self.wheel["irregularity"][:] = self.dynamics.irregularity_now()
 
@@ -234,22 +232,44 @@ class VehicleFmu(Fmi2Slave):
             rail = rail + self.values["track_compliance_2"] * self.wheel["force"]
         self.start_rail = rail
         self.dynamics.equilibrate(rail)
-        self._outputs(self.dynamics.contact_force)
+        self._out = self._output_map()
+        self._outputs()
+        # Every step from here on can take the quick path of do_step.
+        self._quick = not self.values["input_delay"]
 
-    def _outputs(self, force):
-        d, v = self.dynamics, self.values
-        q, qdd = d.q, d.qdd
-        v["car_body.displacement"] = float(q[0])
-        v["car_body.acceleration"] = float(qdd[0])
-        v["car_body.pitch_acceleration"] = float(qdd[1])
-        v["bogie[1].acceleration"] = float(qdd[2])
-        v["bogie[2].acceleration"] = float(qdd[4])
-        self.wheel["force"][:] = force
-        self.wheel["contact_force"][:] = d.contact_force
-        self.wheel["displacement"][:] = q[6:]
-        self._positions()
+    def _output_map(self):
+        """(slots in the flat array, entries of the vehicle's state vector) of every output a
+        step sets, so that a step sets them in one indexing."""
+        state = self.lib.compiled.STATE
+        scalars = {"car_body.displacement": ("q", 0), "car_body.acceleration": ("qdd", 0),
+                   "car_body.pitch_acceleration": ("qdd", 1), "bogie[1].acceleration": ("qdd", 2),
+                   "bogie[2].acceleration": ("qdd", 4)}
+        wheels = {"force": ("held", 0), "contact_force": ("p", 0), "displacement": ("q", 6), "position": ("x", 0),
+                  "irregularity": ("r", 0)}
+        slots, entries = [], []
+        for name, (part, k) in scalars.items():
+            slots.append(self.values.slots[name])
+            entries.append(state[part].start + k)
+        for field, (part, k) in wheels.items():
+            first = self._wheel_slot[field]
+            slots += range(first, first + 4)
+            entries += range(state[part].start + k, state[part].start + k + 4)
+        return np.array(slots), np.array(entries)
+
+    def _outputs(self):
+        self.dynamics.write_state(self._flat, *self._out)
 
     def do_step(self, current_time, step_size):
+        # The path of every step: the compiled step from the inputs' slots to the outputs'.
+        # Anything it does not take (a Jacobi master, a new step size, bad inputs, a contact
+        # it did not converge) goes the long way, which says what is wrong.
+        if self._quick and step_size == self.dynamics.dt:
+            try:
+                if self.dynamics.try_step(self._rail_in):
+                    self._outputs()
+                    return True
+            except Exception as error:
+                return self._fail(f"t = {current_time:.6g} s: {type(error).__name__}: {error}")
         if self.failed:
             return self._fail("the vehicle FMU stopped after an earlier error; instantiate it again")
         if not (math.isfinite(step_size) and step_size > 0):
@@ -277,5 +297,6 @@ class VehicleFmu(Fmi2Slave):
             else:
                 new.set_state(d.q, d.qd, d.rail_displacement)
             self.dynamics = new
-        self._outputs(self.dynamics.step(rail))
+        self.dynamics.step(rail)
+        self._outputs()
         return True

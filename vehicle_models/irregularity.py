@@ -71,6 +71,48 @@ class Irregularity:
         return np.interp(where, *self._table)
 
 
+@dataclass(frozen=True, eq=False)
+class RailIrregularity:
+    """What the wheels meet: a profile times `scale` (none if profile is None) plus a
+    harmonic roughness amplitude cos(2 pi x / wavelength), r in m positive downward, x in m.
+    The vehicle's compiled step evaluates it from these fields, without calling back.
+
+    >>> rail = RailIrregularity(harmonic(1e-3, 2.0, length=10.0), scale=0.5, amplitude=1e-4, wavelength=0.1)
+    >>> round(float(rail.at(1.0)), 7)   # half the profile's -1 mm plus the full roughness
+    -0.0004
+    """
+
+    profile: Irregularity | None = None
+    scale: float = 1.0
+    amplitude: float = 0.0
+    wavelength: float = 1.0
+
+    def __post_init__(self):
+        if self.profile is not None and not isinstance(self.profile, Irregularity):
+            raise IrregularityError(f"profile = {self.profile!r}: must be an Irregularity or None")
+        for name in ("scale", "amplitude", "wavelength"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise IrregularityError(f"{name} = {value!r}: must be a finite number")
+        if self.wavelength <= 0:
+            raise IrregularityError(f"wavelength = {self.wavelength!r} m: must be > 0")
+
+    @property
+    def wavenumber(self) -> float:
+        return 2 * math.pi / self.wavelength
+
+    @property
+    def profile_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """The profile's (x, r) as a compiled loop takes them (writable arrays, not to be
+        written), or two empty arrays without a profile."""
+        return self.profile._table if self.profile is not None else (np.zeros(0), np.zeros(0))
+
+    def at(self, x):
+        """r at positions x (m); outside the profile an IrregularityError, as Irregularity.at."""
+        r = self.amplitude * np.cos(self.wavenumber * np.asarray(x, dtype=float))
+        return r if self.profile is None else self.scale * self.profile.at(x) + r
+
+
 def fra_spectrum(omega_spatial, track_class: int):
     """One-sided FRA vertical profile PSD S_v(Omega) in m^2/(rad/m), Omega in rad/m (> 0).
 
