@@ -18,6 +18,7 @@ module imports nothing else from the package: the track FMU carries it alone, wi
 kernel tables (any object with the attributes of
 :class:`fmu_track.kernel.Kernel`).
 """
+import functools
 import math
 
 import numpy as np
@@ -63,7 +64,7 @@ class Convolution:
         names = list(kernel.tables)
         n_phase, n_offset, lags = kernel.tables[names[0]].shape
         self.lags = lags
-        self.steps = 0
+        self._state = np.zeros(2, dtype=np.int64)  # the history's head column and the steps recorded
         # Tables stacked, with a zero offset row and a zero lag column appended: the numpy
         # sum reads them for offsets outside the table and lags beyond the kernel.
         self._index = {name: t for t, name in enumerate(names)}
@@ -73,7 +74,6 @@ class Convolution:
         # History per source, newest first from column `_head`: every value is written at
         # column c and c + lags, so the newest `lags` steps are always one contiguous slice.
         # What the sums need of a step is kept, not the step itself (see _entries).
-        self._head = 0
         self._hv = np.zeros((3, n_sources, 2 * lags))
         self._hp = np.zeros((2, n_sources, 2 * lags), dtype=np.int64)
         self._sum = _sum_compiled if self.compiled else _sum_numpy
@@ -84,8 +84,6 @@ class Convolution:
         self._past = np.zeros((2, n_sources))
         self._free_state = np.zeros(1 + n_sources)
         self._free = np.zeros(n_sources)
-        self._u = np.zeros(n_sources)
-        self._state = np.zeros(2, dtype=np.int64)  # head and steps, for the compiled step
         if self.multirate:
             plan = multirate_plan(kernel) if plan is None else _checked_plan(plan, names, lags)
         else:
@@ -97,9 +95,18 @@ class Convolution:
         self._no_levels = np.zeros((7, 0), dtype=np.int64)
         self._advance_levels = self._tail.levels if self._index["displacement"] in self._tail_tables else self._no_levels
 
+    @property
+    def steps(self) -> int:
+        """Steps recorded."""
+        return int(self._state[1])
+
+    @property
+    def _head(self) -> int:
+        return int(self._state[0])
+
     def clear(self) -> None:
         """Forget every force recorded."""
-        self.steps = 0
+        self._state[1] = 0
         for buffer in (self._hv, self._hp, self._past, self._free_state):
             buffer[:] = 0
         self._tail.clear()
@@ -107,12 +114,12 @@ class Convolution:
     def push(self, forces, positions) -> None:
         """Record the forces (N, downward) held over the coming step at `positions` (m)."""
         x, f = np.asarray(positions, float), np.asarray(forces, float)
-        h = self._head = (self._head - 1) % self.lags
+        h = self._state[0] = (self._head - 1) % self.lags
         values, phases = self._entries(x, f)
         for c in (h, h + self.lags):
             self._hv[:, :, c] = values
             self._hp[:, :, c] = phases
-        self.steps += 1
+        self._state[1] += 1
         if self._tail.start.size:
             t = self._tail
             _push_compiled(x, f, self.steps, t.levels, t.head, t.sums, t.v, t.p, self.kernel.spacing,
@@ -158,20 +165,33 @@ class Convolution:
         will be, extrapolated from their last three positions (exact for constant
         acceleration).  When the wheels are where the last free displacement was computed,
         the displacement is that plus what the newest forces added: one full sum a step."""
+        f, x = np.asarray(forces, float), np.asarray(positions, float)
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(x))):
+            raise ValueError(f"advance: forces {f.tolist()} N and positions {x.tolist()} m must be finite")
         if self.compiled:
-            f, x = np.asarray(forces, float), np.asarray(positions, float)
-            self._state[0], self._state[1] = self._head, self.steps
-            t = self._tail
-            _advance_compiled(self._tables, self._index["displacement"], f, x, self._hv, self._hp, self._state,
-                              self._lo, self._inv_step, self.kernel.spacing, self._past, self._free_state,
-                              self._free, SAME_POSITION, self._u, t.tables, t.levels, self._advance_levels, t.head,
-                              t.sums, t.v, t.p)
-            displacement[:], free[:] = self._u, self._free
-            self._head, self.steps = int(self._state[0]), int(self._state[1])
+            u, ahead = np.empty(x.size), np.empty(x.size)
+            self.advancer(np.ascontiguousarray(f), np.ascontiguousarray(x), u, ahead)()
+            displacement[:], free[:] = u, ahead
             return
-        x = np.asarray(positions, float)
-        self.push(forces, x)
+        self.push(f, x)
         self._respond(x, displacement, free)
+
+    def advancer(self, forces, positions, displacement, free, start: float = -math.inf, end: float = math.inf):
+        """advance(forces, positions, displacement, free) as a function of no arguments on
+        these very arrays (float, one value per source, read and written in place at every
+        call), for a caller that keeps its inputs and outputs in place, as the track FMU
+        does: one compiled call a step.  It returns False and does nothing if a force is not
+        finite or a position not within [start, end] m; the caller says which."""
+        arrays = (forces, positions, displacement, free)
+        if not self.compiled or not all(type(a) is np.ndarray and a.dtype == float and a.shape == self._free.shape
+                                        and a.flags.c_contiguous for a in arrays):
+            raise ValueError(f"advancer: compiled sums and four C-ordered float arrays of {self._free.size} values")
+        t = self._tail
+        return functools.partial(
+            _advance_compiled, self._tables, self._index["displacement"], forces, positions, self._hv, self._hp,
+            self._state, self._lo, self._inv_step, self.kernel.spacing, self._past, self._free_state, self._free,
+            SAME_POSITION, displacement, free, np.array([start, end], float), t.tables, t.levels,
+            self._advance_levels, t.head, t.sums, t.v, t.p)
 
     def _respond(self, x, displacement, free) -> None:
         ahead_at = 3 * x - 3 * self._past[1] + self._past[0]
@@ -212,7 +232,7 @@ class Convolution:
             self._wanted[key] = [(which[part], ahead[part], np.flatnonzero(part)) for part in (~on, on)]
         (which, ahead, rows_plain), (which_tail, ahead_tail, rows_tail) = self._wanted[key]
         if rows_plain.size == len(wanted):
-            self._sum(self._tables, which, ahead, x, hv, hp, head, rows, self._lo, self._inv_step, out, 0)
+            self._sum(self._tables, which, ahead, x, hv, hp, head, rows, self._lo, self._inv_step, out, 0, 1)
             return
         t = self._tail
         part = np.zeros((rows_tail.size, x.size))
@@ -221,7 +241,7 @@ class Convolution:
         out[rows_tail] += part
         if rows_plain.size:
             part = np.zeros((rows_plain.size, x.size))
-            self._sum(self._tables, which, ahead, x, hv, hp, head, rows, self._lo, self._inv_step, part, 0)
+            self._sum(self._tables, which, ahead, x, hv, hp, head, rows, self._lo, self._inv_step, part, 0, 1)
             out[rows_plain] += part
 
     def _entries(self, x: np.ndarray, f: np.ndarray):
@@ -277,7 +297,7 @@ def warm_up(n_sources: int) -> None:
     conv.push(f, x)
 
 
-def _sum_numpy(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, moment) -> None:
+def _sum_numpy(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, moment, stride) -> None:
     """out[q] += the convolution sum of table which[q], ahead[q] steps ahead, at receivers x,
     from the newest `rows` steps of the history columns head .. head + rows (hv: position
     in table cells and the force shares of the two source rows; hp: those rows).  Sums
@@ -315,10 +335,11 @@ def _sum_numpy(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, m
         out[q] += np.bincount(r, weights=per_pair, minlength=x.size)
 
 
-def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, moment) -> None:
+def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, moment, stride) -> None:
     """The same sum as :func:`_sum_numpy`, as loops for the compiler; with `moment` > 0 a
-    sum over blocks (see _Tail): hv[3] and hv[4] are the shares of the forces' first
-    moments, which take the block slopes `moment` columns on from the block means."""
+    sum over blocks (see _Tail), a block every `stride` columns: hv[3] and hv[4] are the
+    shares of the forces' first moments, which take the block slopes `moment` columns on
+    from the block means."""
     n_phase, n_offset1, lags1 = tables.shape[1], tables.shape[2], tables.shape[3]
     last = n_offset1 - 3  # the highest cell start, offsets[last] .. offsets[last + 1] (one row is padding)
     s1 = lags1
@@ -352,14 +373,14 @@ def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, mo
                         t0, t1 = flat[b0], flat[b1]
                         total += A[m] * (t0 + w * (flat[b0 + s1] - t0)) + B[m] * (t1 + w * (flat[b1 + s1] - t1))
                 else:
-                    for m in range(min(rows, lags1 - 1 - a)):
+                    for m in range(min(rows, (lags1 - 2 - a) // stride + 1)):
                         s = xr - C[m]
                         if s < 0.0 or s >= last + 1:
                             continue
                         i = int(s)
                         w = s - i
-                        b0 = base + P0[m] * s0 + i * s1 + m
-                        b1 = base + P1[m] * s0 + i * s1 + m
+                        b0 = base + P0[m] * s0 + i * s1 + m * stride
+                        b1 = base + P1[m] * s0 + i * s1 + m * stride
                         total += _block_term(flat, b0, b1, s1, moment, w, A[m], B[m], hv[3, j, head + m],
                                              hv[4, j, head + m])
                 out[q, r] += total
@@ -511,8 +532,10 @@ def _tail_fits(table: np.ndarray, levels, travel: float = 0.0, tolerance: float 
 
 class _Tail:
     """The block tables and block histories of the multirate levels, flattened so one
-    compiled loop serves them all: level l's block means for alignment r sit in columns
-    col[l] + r (blocks[l] + 1) .. of `tables`, its block slopes moment[l] columns further;
+    compiled loop serves them all: level l's mean over the lags from start[l] + c on sits in
+    column col[l] + c of `tables` (the blocks of one alignment every size[l]-th column, so
+    that the next step, a column on, reads the same cache lines), its slope moment[l]
+    columns further;
     its block history, newest first from column ring[l] + head[l], in `v` and `p` (kept
     as the step history is, each value written twice, with the shares of the force's
     first moment in time in v[3] and v[4])."""
@@ -550,9 +573,7 @@ class _Tail:
                 first = r1[..., size:] - r1[..., :-size] - u[1:1 + total.shape[-1]] * total
                 c = int(self.col[level])
                 for value, offset in ((total / size, 0), ((first - centre * total) / spread, int(self.moment[level]))):
-                    columns = self.tables[t, ..., c + offset:c + offset + size * (k + 1)].reshape(
-                        stacked.shape[1:3] + (size, k + 1))
-                    columns[..., :k] = value[..., :k * size].reshape(stacked.shape[1:3] + (k, size)).swapaxes(-1, -2)
+                    self.tables[t, ..., c + offset:c + offset + size * k] = value[..., :k * size]
         width = int((2 * self.capacity).sum())
         self.v = np.zeros((5, n_sources, width))
         self.p = np.zeros((2, n_sources, width), dtype=np.int64)
@@ -624,7 +645,7 @@ def _sum_multirate(tables, coarse, which, ahead, x, hv, hp, head, steps, levels,
         row = out[q:q + 1]
         m = _aligned_compiled(levels[0, 0] - a, levels[1, 0], steps) if n_levels else rows
         lag[0] = a
-        _sum_compiled(tables, one, lag, x, hv, hp, head, min(m, rows), lo, inv_step, row, 0)
+        _sum_compiled(tables, one, lag, x, hv, hp, head, min(m, rows), lo, inv_step, row, 0, 1)
         for level in range(n_levels):
             if m >= steps:
                 break
@@ -637,9 +658,9 @@ def _sum_multirate(tables, coarse, which, ahead, x, hv, hp, head, steps, levels,
             b0 = steps // size - (steps - m) // size
             n = min((following - m) // size if not last else blocks, (steps - m) // size, blocks - k0, capacity - b0)
             if n > 0:
-                lag[0] = col + (d % size) * (blocks + 1) + k0
+                lag[0] = col + d
                 _sum_compiled(coarse, one, lag, x, bv, bp, ring + bhead[level] + b0, n, lo, inv_step, row,
-                              levels[6, level])
+                              levels[6, level], size)
             m = following
 
 
@@ -655,10 +676,15 @@ _sum_compiled = None if numba is None else numba.njit(
 
 
 def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step, spacing, past, free_state, free,
-                  same, displacement, coarse, levels, sum_levels, bhead, sums, bv, bp) -> None:
+                  same, displacement, free_out, bounds, coarse, levels, sum_levels, bhead, sums, bv, bp) -> bool:
     """Convolution.advance as one compiled call: the push, the reuse test and the two sums
-    (multirate over `sum_levels`, which may be none)."""
+    (multirate over `sum_levels`, which may be none); `free` is the kept free
+    displacement, `free_out` the caller's copy.  False, with nothing done, for a force
+    that is not finite or a position outside `bounds`."""
     n, lags = positions.size, hv.shape[2] // 2
+    for j in range(n):
+        if not (math.isfinite(forces[j]) and bounds[0] <= positions[j] <= bounds[1]):
+            return False
     n_phase = tables.shape[1]
     head = (state[0] - 1) % lags
     state[0], state[1] = head, state[1] + 1
@@ -674,7 +700,7 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
         reuse = reuse and abs(positions[j] - free_state[1 + j]) <= same
     out = np.zeros((1, n))
     if reuse:
-        _sum_compiled(tables, which, now, free_state[1:], hv, hp, head, 1, lo, inv_step, out, 0)
+        _sum_compiled(tables, which, now, free_state[1:], hv, hp, head, 1, lo, inv_step, out, 0, 1)
         for j in range(n):
             displacement[j] = free[j] + out[0, j]
     else:
@@ -686,10 +712,12 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
     _multirate_compiled(tables, coarse, which, later, ahead_at, hv, hp, head, steps, sum_levels, bhead, bv, bp, lo,
                         inv_step, out)
     free[:] = out[0]
+    free_out[:] = out[0]
     past[0] = past[1]
     past[1] = positions
     free_state[0] = 1.0
     free_state[1:] = ahead_at
+    return True
 
 
 if numba is None:

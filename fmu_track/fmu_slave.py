@@ -41,6 +41,9 @@ def _engine(module_name: str, resources: Path):
     return sys.modules[name]
 
 
+LAZY_GROUPS = ("velocity", "rail", "sleepers")
+
+
 def _lazy_group(name: str) -> str | None:
     """The group of outputs computed together on first read after a step, or None for the
     outputs every step computes (what the wheel-rail coupling reads)."""
@@ -130,6 +133,7 @@ class TrackFmu(Fmi2Slave):
         self.kernel.tables.clear()  # the convolution holds its own (padded) copy: soil kernels are large
         self._stale = set()
         self._at = np.zeros(self.n)
+        self._advance = None  # the compiled step on the variables in place, once initialisation has ended
         self._bounds = (config["track_start"], config["track_end"])
         self._past = []  # the wheels' last three positions
         self._initialising = self._settled = False
@@ -214,6 +218,7 @@ class TrackFmu(Fmi2Slave):
         # pythonfmu turns an exception in initialisation into fmi2Fatal, so nothing is
         # raised: the error is logged and every later doStep is refused (fmi2Discard).
         self.failed = True
+        self._advance = None
         self.log(message, Fmi2Status.error)
         return False
 
@@ -233,6 +238,7 @@ class TrackFmu(Fmi2Slave):
     def _initial_state(self) -> str | None:
         """Preload the track and set the outputs of the start; returns the problem if the
         values set so far do not allow it."""
+        self._advance = None
         if self.failed:
             return None
         force, position = self.wheel["preload_force"].copy(), self.wheel["position"].copy()
@@ -263,6 +269,10 @@ class TrackFmu(Fmi2Slave):
                 self.conv.push(force, position - speed * (m - 0.5 + self.delay) * dt)
         self._past = [position - 2 * speed * dt, position - speed * dt]
         self._outputs(position, start=True)
+        if self.conv.compiled and not self.delay:
+            w = self.wheel
+            self._advance = self.conv.advancer(w["force"], w["position"], w["rail_displacement"],
+                                               w["rail_free_displacement"], *self._bounds)
         return None
 
     def _outputs(self, position, start: bool = False):
@@ -284,7 +294,7 @@ class TrackFmu(Fmi2Slave):
         elif start:
             self.conv.start(self._past, position, u, free)
         self._at[:] = position
-        self._stale = {"velocity", "rail", "sleepers"}
+        self._stale = set(LAZY_GROUPS)
 
     def _refresh(self, group: str) -> bool:
         lead = self._lead
@@ -302,6 +312,17 @@ class TrackFmu(Fmi2Slave):
         return True
 
     def do_step(self, current_time, step_size):
+        # The path of every step: one compiled call from the inputs in place to the outputs
+        # in place.  What it does not take (a Jacobi master, another step size, a bad
+        # input) goes the long way, which says what is wrong.
+        if self._advance is not None and step_size == self.kernel.dt:
+            try:
+                if self._advance():
+                    self._at[:] = self.wheel["position"]
+                    self._stale = set(LAZY_GROUPS)
+                    return True
+            except Exception as error:
+                return self._fail(f"t = {current_time:.6g} s: {type(error).__name__}: {error}")
         if self.failed:
             return self._fail("the track FMU stopped after an earlier error; reset or instantiate it again")
         dt = self.kernel.dt
