@@ -102,6 +102,38 @@ def test_the_compiled_step_is_the_step_made_of_pushes_and_sums(kernel):
         assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(a).max())
 
 
+def test_the_bound_step_is_advance_and_refuses_bad_inputs_untouched(kernel):
+    """What the track FMU calls every step: advancer() on arrays in place gives advance()'s
+    outputs; a force that is not finite or a wheel outside the bounds leaves everything as
+    it was."""
+    pytest.importorskip("numba")
+    plain, bound = Convolution(kernel, 4), Convolution(kernel, 4)
+    rng = np.random.default_rng(5)
+    steps = kernel.lags + 11
+    u, free, _ = wheels_run(kernel, plain, steps, rng)
+    forces, positions, u_in_place, free_in_place = (np.zeros(4) for _ in range(4))
+    step = bound.advancer(forces, positions, u_in_place, free_in_place, -20.0, 60.0)
+    rng = np.random.default_rng(5)
+    t = (np.arange(steps) + 1) * kernel.dt
+    x = 0.5 + np.array([0.0, -2.5, -14.0, -16.5])[None, :] + (40 * t + 15 * t ** 2)[:, None]
+    f = 1e5 * (1 + 0.2 * np.sin(2 * np.pi * 60 * t)[:, None] + 0.1 * np.sin(2 * np.pi * 180 * t + 1)[:, None]
+               + 0.05 * rng.standard_normal(x.shape))
+    bound.start(np.stack([x[0] - 2 * 40 * kernel.dt, x[0] - 40 * kernel.dt]), x[0], np.zeros(4), np.zeros(4))
+    for n in range(steps):
+        forces[:], positions[:] = f[n], x[n]
+        assert step()
+        assert np.array_equal(u_in_place, u[n]) and np.array_equal(free_in_place, free[n])
+    state = [a.copy() for a in (bound._hv, bound._hp, bound._state, bound._past, bound._free_state)]
+    for bad_force, bad_position in ((np.nan, 30.0), (np.inf, 30.0), (1e5, 60.5), (1e5, -20.1), (1e5, np.nan)):
+        forces[:], positions[:] = 1e5, 30.0
+        forces[2], positions[1] = bad_force, bad_position
+        assert not step()
+        for before, now in zip(state, (bound._hv, bound._hp, bound._state, bound._past, bound._free_state)):
+            assert np.array_equal(before, now)
+    with pytest.raises(ValueError, match="must be finite"):
+        bound.advance([1e5, np.nan, 1e5, 1e5], x[-1], np.zeros(4), np.zeros(4))
+
+
 def test_the_multirate_tail_keeps_the_plain_sum(kernel):
     """Against the plain sum: the levels are in use, the displacements of a run with varying
     speed and force stay within 1e-3 of the peak (measured 4.1e-4 here, 1.3e-4 on the 1e-4 s
