@@ -174,6 +174,7 @@ class _Exchange:
         # numpy views of the buffers: a read lands in `values` with no copy.
         self.values = np.ctypeslib.as_array(self._read) if read_vrs else np.zeros(0)
         self.inputs = np.ctypeslib.as_array(self._write) if write_vrs else np.zeros(0)
+        self._n_read = len(read_vrs)
         # The first `step_inputs` written are inputs, passed every step; the rest are
         # parameters, which FMI allows to be set only up to the end of initialisation.
         self.step_inputs = step_inputs
@@ -188,8 +189,10 @@ class _Exchange:
                            f"({_last_messages(self.unit.log)})")
 
     def read(self) -> None:
-        if len(self.values):
-            self._status("getReal", self._get(self.component, self._read_vr, len(self.values), self._read))
+        if self._n_read:
+            status = self._get(self.component, self._read_vr, self._n_read, self._read)
+            if status > fmi2Warning:
+                self._status("getReal", status)
 
     def connect(self, source: "_Exchange", at: np.ndarray, to: np.ndarray, scale: np.ndarray) -> None:
         """Feed source.values[at] * scale into inputs[to] before every write (into the
@@ -223,7 +226,9 @@ class _Exchange:
                 forecast.apply(self.inputs)
             n = len(self.inputs) if self.initialising else self.step_inputs
             if n:
-                self._status("setReal", self._set(self.component, self._write_vr, n, self._write))
+                status = self._set(self.component, self._write_vr, n, self._write)
+                if status > fmi2Warning:
+                    self._status("setReal", status)
 
     def step(self, t: float, h: float) -> None:
         status = self._step(self.component, t, h, fmi2True)

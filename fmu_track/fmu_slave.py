@@ -123,7 +123,7 @@ class TrackFmu(Fmi2Slave):
             self._slot[vr] = slot
         self._groups = {vr: _lazy_group(var.name) for vr, var in self.vars.items()}
         self._plans = {}  # per tuple of value references read: their slots and lazy groups
-        self._writes = {}  # per tuple of value references set: their slots
+        self._writes = {}  # per tuple of value references set: their slots, and whether a parameter is among them
         self._parameters = {vr for vr, var in self.vars.items() if var.causality == Fmi2Causality.parameter}
         self.failed = False
         self._running = False  # initialisation has ended
@@ -155,16 +155,17 @@ class TrackFmu(Fmi2Slave):
         return self._flat[slots].tolist()
 
     def set_real(self, vrs, values):
-        if self._running and not self._parameters.isdisjoint(vrs):
+        key = tuple(vrs)
+        plan = self._writes.get(key)
+        if plan is None:
+            plan = self._writes[key] = (self._slot[list(key)], not self._parameters.isdisjoint(key))
+        slots, parameters = plan
+        if parameters and self._running:
             names = [self.vars[vr].name for vr in vrs if vr in self._parameters]
             # pythonfmu turns an exception here into fmi2Fatal: the value is refused, the
             # error logged, and every later doStep refused (fmi2Discard).
             self._fail(f"setReal of {', '.join(names)}: parameters are fixed once initialisation has ended")
             return
-        key = tuple(vrs)
-        slots = self._writes.get(key)
-        if slots is None:
-            slots = self._writes[key] = self._slot[list(key)]
         self._flat[slots] = values
         if self._initialising:
             self._settled = False

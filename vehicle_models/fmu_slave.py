@@ -97,7 +97,7 @@ class VehicleFmu(Fmi2Slave):
         for vr, slot in zip(self.vars, slots):  # self.vars is in the order of registration
             self._slot[vr] = slot
         self._plans = {}  # per tuple of value references read: their slots
-        self._writes = {}  # per tuple of value references set: their slots
+        self._writes = {}  # per tuple of value references set: their slots, and whether a parameter is among them
         self._parameters = {vr for vr, var in self.vars.items() if var.causality == Fmi2Causality.parameter}
         self._running = False  # initialisation has ended
         self._quick = False  # do_step's quick path is open (from the end of initialisation)
@@ -113,16 +113,17 @@ class VehicleFmu(Fmi2Slave):
         return self._flat[slots].tolist()
 
     def set_real(self, vrs, values):
-        if self._running and not self._parameters.isdisjoint(vrs):
+        key = tuple(vrs)
+        plan = self._writes.get(key)
+        if plan is None:
+            plan = self._writes[key] = (self._slot[list(key)], not self._parameters.isdisjoint(key))
+        slots, parameters = plan
+        if parameters and self._running:
             names = [self.vars[vr].name for vr in vrs if vr in self._parameters]
             # pythonfmu turns an exception here into fmi2Fatal: the value is refused, the
             # error logged, and every later doStep refused (fmi2Discard).
             self._fail(f"setReal of {', '.join(names)}: parameters are fixed once initialisation has ended")
             return
-        key = tuple(vrs)
-        slots = self._writes.get(key)
-        if slots is None:
-            slots = self._writes[key] = self._slot[list(key)]
         self._flat[slots] = values
         if self._initialising:
             self._settled = False
