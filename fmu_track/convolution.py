@@ -84,6 +84,7 @@ class Convolution:
         self._past = np.zeros((2, n_sources))
         self._free_state = np.zeros(1 + n_sources)
         self._free = np.zeros(n_sources)
+        self._bound = None  # advance()'s own advancer, on arrays it copies the inputs into
         if self.multirate:
             plan = multirate_plan(kernel) if plan is None else _checked_plan(plan, names, lags)
         else:
@@ -165,14 +166,19 @@ class Convolution:
         will be, extrapolated from their last three positions (exact for constant
         acceleration).  When the wheels are where the last free displacement was computed,
         the displacement is that plus what the newest forces added: one full sum a step."""
+        if self.compiled:
+            if self._bound is None:
+                self._bound_arrays = [np.zeros(self._free.size) for _ in range(4)]
+                self._bound = self.advancer(*self._bound_arrays)
+            f, x, u, ahead = self._bound_arrays
+            f[:], x[:] = forces, positions
+            if not self._bound():
+                raise ValueError(f"advance: forces {f.tolist()} N and positions {x.tolist()} m must be finite")
+            displacement[:], free[:] = u, ahead
+            return
         f, x = np.asarray(forces, float), np.asarray(positions, float)
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(x))):
             raise ValueError(f"advance: forces {f.tolist()} N and positions {x.tolist()} m must be finite")
-        if self.compiled:
-            u, ahead = np.empty(x.size), np.empty(x.size)
-            self.advancer(np.ascontiguousarray(f), np.ascontiguousarray(x), u, ahead)()
-            displacement[:], free[:] = u, ahead
-            return
         self.push(f, x)
         self._respond(x, displacement, free)
 
