@@ -93,7 +93,7 @@ class Convolution:
         self._tail_tables = {self._index[name] for name in plan["tables"]}
         self._tail = _Tail(self._tables, levels, n_sources, sorted(self._tail_tables))
         self.levels = levels
-        self._no_levels = np.zeros((7, 0), dtype=np.int64)
+        self._no_levels = np.zeros((6, 0), dtype=np.int64)
         self._advance_levels = self._tail.levels if self._index["displacement"] in self._tail_tables else self._no_levels
 
     @property
@@ -539,9 +539,9 @@ def _tail_fits(table: np.ndarray, levels, travel: float = 0.0, tolerance: float 
 class _Tail:
     """The block tables and block histories of the multirate levels, flattened so one
     compiled loop serves them all: level l's mean over the lags from start[l] + c on sits in
-    column col[l] + c of `tables` (the blocks of one alignment every size[l]-th column, so
-    that the next step, a column on, reads the same cache lines), its slope moment[l]
-    columns further;
+    column col[l] + 2 c of `tables` and its slope in the column after (the blocks of one
+    alignment every 2 size[l] columns: the next step reads the next pair, in the same cache
+    lines, and a block's mean and slope come in one);
     its block history, newest first from column ring[l] + head[l], in `v` and `p` (kept
     as the step history is, each value written twice, with the shares of the force's
     first moment in time in v[3] and v[4])."""
@@ -555,8 +555,7 @@ class _Tail:
         ends = np.append(self.start[1:] + self.size[1:], lags)
         self.blocks = np.minimum(-(-(ends - self.start) // self.size) + 1, -(-(lags - self.start) // self.size))
         self.capacity = lags // self.size + 6
-        self.moment = self.size * (self.blocks + 1)
-        widths = 2 * self.moment
+        widths = 2 * self.size * (self.blocks + 1)
         self.col = (np.cumsum(widths) - widths).astype(np.int64)
         self.ring = (np.cumsum(2 * self.capacity) - 2 * self.capacity).astype(np.int64)
         n_table, n_phase, n_offset1 = stacked.shape[:3]
@@ -578,15 +577,15 @@ class _Tail:
                 # the sum of (lag - the window's first lag) h:
                 first = r1[..., size:] - r1[..., :-size] - u[1:1 + total.shape[-1]] * total
                 c = int(self.col[level])
-                for value, offset in ((total / size, 0), ((first - centre * total) / spread, int(self.moment[level]))):
-                    self.tables[t, ..., c + offset:c + offset + size * k] = value[..., :k * size]
+                for value, offset in ((total / size, 0), ((first - centre * total) / spread, 1)):
+                    self.tables[t, ..., c + offset:c + offset + 2 * size * k:2] = value[..., :k * size]
         width = int((2 * self.capacity).sum())
         self.v = np.zeros((5, n_sources, width))
         self.p = np.zeros((2, n_sources, width), dtype=np.int64)
         self.head = np.zeros(self.start.size, dtype=np.int64)
         # The open blocks' sums of positions and forces, and forces times their place.
         self.sums = np.zeros((3, self.start.size, n_sources))
-        self.levels = np.array([self.start, self.size, self.blocks, self.col, self.ring, self.capacity, self.moment],
+        self.levels = np.array([self.start, self.size, self.blocks, self.col, self.ring, self.capacity],
                                dtype=np.int64)
 
     def clear(self) -> None:
@@ -664,9 +663,9 @@ def _sum_multirate(tables, coarse, which, ahead, x, hv, hp, head, steps, levels,
             b0 = steps // size - (steps - m) // size
             n = min((following - m) // size if not last else blocks, (steps - m) // size, blocks - k0, capacity - b0)
             if n > 0:
-                lag[0] = col + d
+                lag[0] = col + 2 * d
                 _sum_compiled(coarse, one, lag, x, bv, bp, ring + bhead[level] + b0, n, lo, inv_step, row,
-                              levels[6, level], size)
+                              1, 2 * size)
             m = following
 
 
