@@ -270,7 +270,7 @@ def cmd_greens(args) -> None:
         "site": site.name, "cache_key": sub.key(), "wavenumbers": int(table.xi.size),
         "xi_min_rad_per_m": float(table.xi[0]), "xi_max_rad_per_m": float(table.xi[-1]),
         "max_frequency_hz": table.omega_max / (2 * np.pi), "reduced_orders": [s.order for s in table.sweeps],
-        "level": "coupled" if sub.coupled else "local", "wall_s": wall,
+        "level": sub.level, "wall_s": wall,
     }
     _emit(args, payload, f"{site.name}: 2.5D compliance table, {table.xi.size} wavenumbers "
           f"{table.xi[0]:g}-{table.xi[-1]:g} rad/m, 0-{payload['max_frequency_hz']:g} Hz, reduced orders "

@@ -65,7 +65,7 @@ def run_ground(site: Site, train: Train, speeds, out: Path, executor: str | None
     results = []
     pool = section_pool(site.support.subgrade, executor)
     try:
-        passages = [ground_passage(site.track(), train.axle_positions(), train.wheel_loads(), v, pool) for v in speeds]
+        passages = [ground_passage(site.track(v), train.axle_positions(), train.wheel_loads(), v, pool) for v in speeds]
     finally:
         pool.shutdown()
     for speed, passage in zip(speeds, passages):
@@ -86,7 +86,7 @@ def run_stress(site: Site, train: Train, speeds, out: Path, executor: str | None
     out = Path(out)
     pool = section_pool(site.support.subgrade, executor)
     try:
-        passages = [ground_passage(site.track(), train.axle_positions(), train.wheel_loads(), v, pool) for v in speeds]
+        passages = [ground_passage(site.track(v), train.axle_positions(), train.wheel_loads(), v, pool) for v in speeds]
     finally:
         pool.shutdown()
     peaks = [p.peak_stress() for p in passages]

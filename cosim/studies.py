@@ -68,7 +68,7 @@ class Deflection:
 
 def train_passage(site: Site, train: Train, speed: float):
     """The rail deflection field of the whole train passing at `speed` (m/s)."""
-    return moving_loads(site.track(), train.axle_positions(), train.wheel_loads(), speed)
+    return moving_loads(site.track(speed), train.axle_positions(), train.wheel_loads(), speed)
 
 
 def peak_deflection(site: Site, train: Train, speed: float, passage=None) -> Deflection:

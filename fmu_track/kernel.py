@@ -180,6 +180,10 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = 20.0, 
         )
     if not (dt > 0 and np.isfinite(dt)):
         raise ValueError(f"the step must be a positive number of seconds, got {dt!r}")
+    if getattr(track.support.subgrade, "dissertation", False):
+        raise ValueError("the subgrade's level is 'dissertation': its ground answers each support as it answers a "
+                         "load moving at one speed, so it has no impulse response for a train of any speed history; "
+                         "build the track FMU with level = 'local' or 'coupled'")
     d = track.spacing
     step = d / phases
     half = int(np.ceil(reach / step))

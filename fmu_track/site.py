@@ -132,12 +132,22 @@ class Site:
     support: SupportChain
     overrides: tuple[Override, ...]
 
-    def track(self) -> Track:
+    def track(self, speed: float = 0.0) -> Track:
+        """The track as a train at `speed` (m/s) meets it: only a 2.5D subgrade at the
+        dissertation's level depends on the speed (at rest it is the local level)."""
+        ground = self.support.subgrade
+        moving = ground.at_speed(speed) if hasattr(ground, "at_speed") else ground
+
+        def at_speed(chain: SupportChain) -> SupportChain:
+            # Overrides keep the site's ground (a 2.5D section is one continuum).
+            return chain if moving is ground or chain.subgrade is not ground else replace(chain, subgrade=moving)
+
         per_support = {}
         for ov in self.overrides:
+            chain = at_speed(ov.chain)
             for m in range(ov.first, ov.last + 1):
-                per_support[m] = ov.chain
-        return Track(self.rail, self.spacing, self.support, per_support)
+                per_support[m] = chain
+        return Track(self.rail, self.spacing, at_speed(self.support), per_support)
 
 
 class _Reader:
@@ -203,8 +213,10 @@ def _fem25d(reader: _Reader, table: dict, prefix: str, sleeper: dict) -> Fem25dS
     """The cross-section: layers from the top down, blocks over them, domain and mesh."""
     options = reader.values({k: v for k, v in table.items() if k not in ("type", "layer", "block")}, FEM25D, prefix)
     level = options.pop("level", "coupled")
-    if level not in ("coupled", "local"):
-        reader.fail(f"{prefix}.level", level, "must be 'coupled' (supports interact through the soil) or 'local' (each support on its own footprint)")
+    if level not in ("coupled", "local", "dissertation"):
+        reader.fail(f"{prefix}.level", level, "must be 'coupled' (supports interact through the soil), 'local' (each support "
+                    "on its own footprint) or 'dissertation' (each support on the footprint under a load moving at the "
+                    "train's speed)")
     xi_max = options.pop("max_wavenumber", 10.0)
     # The load reaches the subgrade through the ballast: by default over the sleeper's
     # footprint, wider where the ballast spreads it.
@@ -245,7 +257,7 @@ def _fem25d(reader: _Reader, table: dict, prefix: str, sleeper: dict) -> Fem25dS
             soil = _soil(reader, rest, where)
         blocks.append(Block(tuple((float(a), float(b)) for a, b in vertices), soil))
     return Fem25dSubgrade(tuple(layers), tuple(blocks), spec, length, width, sleeper["spacing"],
-                          coupled=level == "coupled", xi_max=xi_max)
+                          coupled=level == "coupled", dissertation=level == "dissertation", xi_max=xi_max)
 
 
 def _subgrade(reader: _Reader, table: dict, prefix: str, footprint_area: float, base=None, sleeper=None):

@@ -1,4 +1,6 @@
 """The 2.5D finite-element subgrade against the analytic half-space and basic identities."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 from closed_forms import halfspace_strip_compliance
@@ -112,6 +114,68 @@ def test_local_level_is_the_single_footprint_compliance():
     a = 1.5
     sub = _subgrade_with(_LorentzTable(a))
     assert abs(sub.point_compliance([3.0])[0] * 4 * a**3 - 1) < 1e-3
+
+
+class _WaveTable:
+    """H(xi, omega) = 1 / (a^2 + xi^2 - omega^2 / c^2)^2: ground with one wave speed c."""
+
+    omega_max, band = 40.0, 60.0
+
+    def __init__(self, a, c):
+        self.a, self.c = a, c
+
+    def __call__(self, xi, omega):
+        xi, omega = np.broadcast_arrays(np.asarray(xi, float), np.asarray(omega, float))
+        return 1 / (self.a**2 + xi**2 - omega**2 / self.c**2) ** 2 + 0j
+
+
+@pytest.mark.parametrize("speed,omega", [(0.0, 0.0), (20.0, 0.0), (40.0, 0.0), (48.0, 0.0), (30.0, 5.0), (45.0, 30.0)])
+def test_the_dissertation_level_is_the_footprint_under_a_moving_load(speed, omega):
+    """C_v(omega) = 1/(2 pi) int H(xi, omega + xi v) d xi.  Along that line the denominator
+    of _WaveTable is A xi^2 + B xi + C, whose integral is closed: C_v = 2 A / (4 A C - B^2)^1.5,
+    which grows as 1 / sqrt(1 - v^2 / c^2) toward the ground's wave speed."""
+    import dataclasses
+
+    a, c = 1.5, 50.0
+    sub = dataclasses.replace(_subgrade_with(_WaveTable(a, c)), coupled=False, dissertation=True)
+    sub.__dict__["table"] = _WaveTable(a, c)
+    A, B, C = 1 - speed**2 / c**2, -2 * omega * speed / c**2, a**2 - omega**2 / c**2
+    exact = 2 * A / (4 * A * C - B**2) ** 1.5
+    assert sub.moving_compliance([omega], speed)[0] == pytest.approx(exact, rel=1e-3)
+    moving = sub.at_speed(speed)
+    assert moving.speed == speed and moving.table is sub.table
+    if omega == 0.0:
+        # The two half-lines are each other's conjugates: a real stiffness at rest.
+        assert moving.impedance(np.array([0.0]))[0] == pytest.approx(1 / exact, rel=1e-3)
+        assert moving.impedance(np.array([0.0]))[0].imag == 0.0
+    if speed == 0.0:
+        w = np.array([0.0, 3.0, 40.0])
+        local = dataclasses.replace(sub, dissertation=False)
+        local.__dict__["table"] = sub.table
+        assert np.allclose(moving.impedance(w), local.impedance(w), rtol=1e-12)
+
+
+def test_the_dissertation_level_refuses_a_time_domain_kernel_and_the_other_levels_ignore_speed(tmp_path):
+    import dataclasses
+
+    from fmu_track.kernel import build_kernel
+    from fmu_track.site import load_site
+
+    site = load_site("kingston-site1-fem25d")
+    ground = site.support.subgrade
+    assert ground.at_speed(60.0) is ground  # the coupled level: the speed enters by the Bloch wavenumber
+    text = (Path(__file__).parent.parent / "fmu_track" / "sites" / "kingston-site1-fem25d.toml").read_text()
+    assert text.count('level = "coupled"') == 1
+    (tmp_path / "site.toml").write_text(text.replace('level = "coupled"', 'level = "dissertation"'))
+    read = load_site(str(tmp_path / "site.toml")).support.subgrade
+    assert read.dissertation and not read.coupled and read.key() == ground.key()  # the same table
+    sub = dataclasses.replace(ground, coupled=False, dissertation=True)
+    sub.__dict__["table"] = _WaveTable(1.5, 50.0)
+    moving = dataclasses.replace(site, support=dataclasses.replace(site.support, subgrade=sub))
+    track = moving.track(40.0)
+    assert track.support.subgrade.speed == 40.0 and moving.track().support.subgrade is sub
+    with pytest.raises(ValueError, match="level is 'dissertation'.*no impulse response"):
+        build_kernel(track, 1e-3)
 
 
 class _HystereticTable:

@@ -3,10 +3,16 @@
 The track needs the compliance of the track-subgrade interface,
 H_s(xi, omega) = H_fem(xi, omega) sinc^2(xi w / 2), the vertical displacement averaged
 over the sleeper footprint (length across the track from the 2.5D model, width w along
-it) under a unit load on that footprint.  Two levels:
+it) under a unit load on that footprint.  Three levels:
 
-- local (the dissertation's): each support rests on the footprint impedance of a single
-  sleeper, 1 / C(0, omega) with C(x, omega) = 1/(2 pi) int H_s e^{-i xi x} d xi;
+- local: each support rests on the footprint impedance of a single sleeper,
+  1 / C(0, omega) with C(x, omega) = 1/(2 pi) int H_s e^{-i xi x} d xi;
+- dissertation (pages 47-48 and 51 of Gao 2016): each support rests on the impedance
+  of the footprint under a unit load moving at the train's speed v,
+  1 / C_v(omega) with C_v(omega) = 1/(2 pi) int H_s(xi, omega + xi v) d xi, so that the
+  ground softens as v nears its wave speeds (v = 0 is the local level).  A heuristic:
+  a support does not move, but the ground is taken to answer it as it answers the
+  moving load, at the frequency the support sees;
 - coupled: supports interact through the soil.  Under a moving load every support
   quantity at frequency omega is a Bloch wave e^{-i xi_0 m d}, xi_0 = omega / v, so the
   soil under each support has the compliance (1/d) sum_k H_s(xi_0 + 2 pi k / d, omega)
@@ -16,7 +22,7 @@ import hashlib
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -46,6 +52,10 @@ class Fem25dSubgrade:
     footprint_width: float  # m, along the track
     spacing: float  # m
     coupled: bool = True
+    # The dissertation's level, at the train's `speed` (m/s).  Left out of repr, which keys
+    # the kernel caches: the other levels do not depend on them.
+    dissertation: bool = field(default=False, repr=False)
+    speed: float = field(default=0.0, repr=False)
     xi_min: float = 0.01
     xi_max: float = 10.0
     per_decade: int = 8
@@ -53,9 +63,14 @@ class Fem25dSubgrade:
     cache_dir: str = "build/cache"
     rigid: bool = field(default=False, init=False)
 
+    @property
+    def level(self) -> str:
+        return "coupled" if self.coupled else "dissertation" if self.dissertation else "local"
+
     def key(self) -> str:
         """Hash of every input that shapes the table."""
-        shape = {k: v for k, v in asdict(self).items() if k not in ("coupled", "cache_dir", "rigid", "spacing", "footprint_width")}
+        shape = {k: v for k, v in asdict(self).items()
+                 if k not in ("coupled", "dissertation", "speed", "cache_dir", "rigid", "spacing", "footprint_width")}
         text = json.dumps([CACHE_VERSION, shape], sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:20]
 
@@ -76,6 +91,30 @@ class Fem25dSubgrade:
         integral = np.trapezoid(h * _POINT_XI[None, :], np.log(_POINT_XI), axis=1) + h[:, 0] * _POINT_XI[0]
         return integral / np.pi
 
+    def moving_compliance(self, omega, speed: float) -> np.ndarray:
+        """C_v(omega) = 1/(2 pi) int H_s(xi, omega + xi v) d xi: the footprint's compliance
+        (m/N) under a unit load moving at v = `speed` (m/s) and oscillating at omega in its
+        own frame (the dissertation's Green's function of the subgrade); v = 0 gives
+        point_compliance.  H_s is even in xi: the two half-lines, xi v added and taken."""
+        omega = np.atleast_1d(np.asarray(omega, float))[:, None]
+        xi = _POINT_XI[None, :]
+        total = 0.0
+        for sign in (1.0, -1.0):
+            h = self.interface_compliance(xi, omega + sign * speed * xi)
+            total = total + np.trapezoid(h * xi, np.log(_POINT_XI), axis=1) + h[:, 0] * _POINT_XI[0]
+        return total / (2 * np.pi)
+
+    def at_speed(self, speed: float) -> "Fem25dSubgrade":
+        """This ground as a train at `speed` (m/s) meets it: at the dissertation's level the
+        impedance depends on the speed; the other levels are returned as they are."""
+        if not self.dissertation or speed == self.speed:
+            return self
+        if not (np.isfinite(speed) and speed >= 0):
+            raise ValueError(f"speed = {speed!r} m/s: must be a finite speed >= 0")
+        moving = replace(self, speed=float(speed))
+        moving.__dict__["table"] = self.table  # the same section: its table is shared, not reloaded
+        return moving
+
     def bloch_compliance(self, omega, xi0) -> np.ndarray:
         """(1/d) sum_k H_s(xi0 + 2 pi k / d, omega): the soil under a support when all
         supports move as the Bloch wave e^{-i xi0 m d} (m/N)."""
@@ -90,11 +129,12 @@ class Fem25dSubgrade:
         omega = np.asarray(omega, float)
         if self.coupled and xi is not None:
             return _fade_low_loss(1 / self.bloch_compliance(omega, xi), omega)
-        return self._local_impedance(omega)
+        return self._footprint_impedance(omega, self._moving_table if self.dissertation else self._local_table)
 
-    def _local_impedance(self, omega: np.ndarray) -> np.ndarray:
-        """The local impedance made fit for the time domain, so that it has an impulse
-        response (the coupled one gets the first of these too):
+    def _footprint_impedance(self, omega: np.ndarray, footprint) -> np.ndarray:
+        """The local (or the dissertation's) impedance from its compliance on a grid of
+        frequencies, made fit for the time domain, so that it has an impulse response (the
+        coupled one gets the first of these too):
 
         - the material damping of the section is hysteretic (rate-independent), whose
           loss does not vanish at omega = 0; below LOW_FREQUENCY it is faded out as
@@ -105,7 +145,7 @@ class Fem25dSubgrade:
           over the table's margin.
         """
         w = np.abs(omega)
-        grid, values = self._local_table
+        grid, values = footprint
         top, band = self.table.omega_max, self.table.band
         table = 1 / (np.interp(np.minimum(w, band), grid, values.real)
                      + 1j * np.interp(np.minimum(w, band), grid, values.imag))
@@ -120,6 +160,19 @@ class Fem25dSubgrade:
     def _local_table(self):
         grid = np.linspace(0.0, self.table.band, 513)
         return grid, self.point_compliance(grid)
+
+    @cached_property
+    def _moving_table(self):
+        # Kept per section, footprint and speed: studies rebuild the track for every
+        # change of pad or ballast, which does not change the ground.
+        key = (self.key(), self.footprint_width, self.speed)
+        if key not in _MOVING:
+            grid = np.linspace(0.0, self.table.band, 513)
+            _MOVING[key] = grid, self.moving_compliance(grid, self.speed)
+        return _MOVING[key]
+
+
+_MOVING: dict = {}  # the dissertation level's compliances on their frequency grids
 
 
 def _fade_low_loss(k: np.ndarray, omega: np.ndarray) -> np.ndarray:
