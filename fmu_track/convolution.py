@@ -182,22 +182,25 @@ class Convolution:
         self.push(f, x)
         self._respond(x, displacement, free)
 
-    def advancer(self, forces, positions, displacement, free, start: float = -math.inf, end: float = math.inf):
+    def advancer(self, forces, positions, displacement, free, start: float = -math.inf, end: float = math.inf,
+                 top_speed: float = math.inf):
         """advance(forces, positions, displacement, free) as a function of no arguments on
         these very arrays (float, one value per source, read and written in place at every
         call), for a caller that keeps its inputs and outputs in place, as the track FMU
         does: one compiled call a step.  It returns False and does nothing if a force is not
-        finite or a position not within [start, end] m; the caller says which."""
+        finite, a position not within [start, end] m, or a source moved faster than
+        `top_speed` (m/s) since the last step; the caller says which."""
         arrays = (forces, positions, displacement, free)
         if not self.compiled or not all(type(a) is np.ndarray and a.dtype == float and a.shape == self._free.shape
                                         and a.flags.c_contiguous for a in arrays):
             raise ValueError(f"advancer: compiled sums and four C-ordered float arrays of {self._free.size} values")
         t = self._tail
+        bounds = np.array([start, end, top_speed * self.kernel.dt], float)
         return functools.partial(
             _advance_compiled, self._tables, self._index["displacement"], forces, positions, self._hv, self._hp,
             self._state, self._lo, self._inv_step, self.kernel.spacing, self._past, self._free_state, self._free,
-            SAME_POSITION, displacement, free, np.array([start, end], float), t.tables, t.levels,
-            self._advance_levels, t.head, t.sums, t.v, t.p)
+            SAME_POSITION, displacement, free, bounds, t.tables, t.levels, self._advance_levels, t.head, t.sums, t.v,
+            t.p)
 
     def _respond(self, x, displacement, free) -> None:
         ahead_at = 3 * x - 3 * self._past[1] + self._past[0]
@@ -685,10 +688,12 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
     """Convolution.advance as one compiled call: the push, the reuse test and the two sums
     (multirate over `sum_levels`, which may be none); `free` is the kept free
     displacement, `free_out` the caller's copy.  False, with nothing done, for a force
-    that is not finite or a position outside `bounds`."""
+    that is not finite, a position outside bounds[0] .. bounds[1], or one that moved more
+    than bounds[2] since the last step."""
     n, lags = positions.size, hv.shape[2] // 2
     for j in range(n):
-        if not (math.isfinite(forces[j]) and bounds[0] <= positions[j] <= bounds[1]):
+        if not (math.isfinite(forces[j]) and bounds[0] <= positions[j] <= bounds[1]
+                and abs(positions[j] - past[1, j]) <= bounds[2]):
             return False
     n_phase = tables.shape[1]
     head = (state[0] - 1) % lags

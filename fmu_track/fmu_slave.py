@@ -249,12 +249,8 @@ class TrackFmu(Fmi2Slave):
         speed = self.values["preload_speed"]
         if not (math.isfinite(speed) and speed >= 0):
             return f"preload_speed = {speed!r} m/s: must be a finite speed >= 0"
-        top = self.engine.MULTIRATE_TOP_SPEED
-        if self.conv.levels and speed > top and not self._warned:
-            self._warned = True
-            self.log(f"preload_speed = {speed:g} m/s is above the {top:g} m/s this track FMU's multirate sum was "
-                     f"set up for: its error bound grows as the square of the speed, {(speed / top) ** 2:.2g} times "
-                     "the 1e-3 of the peak it keeps up to that speed", Fmi2Status.warning)
+        if speed > self._top_speed():
+            self._warn_speed(f"preload_speed = {speed:g} m/s", speed)
         delay = self.values["input_delay"]
         if delay not in (0.0, 1.0):
             return (f"input_delay = {delay!r}: must be 0 (Gauss-Seidel master, the vehicle first) "
@@ -270,11 +266,29 @@ class TrackFmu(Fmi2Slave):
                 self.conv.push(force, position - speed * (m - 0.5 + self.delay) * dt)
         self._past = [position - 2 * speed * dt, position - speed * dt]
         self._outputs(position, start=True)
-        if self.conv.compiled and not self.delay:
+        self._bind()
+        return None
+
+    def _bind(self) -> None:
+        """The quick path of do_step, where it can be taken (compiled sums, a Gauss-Seidel
+        master); it leaves to the long way a step faster than the multirate sum is set up
+        for, until that has been warned of."""
+        self._advance = None
+        if self.conv.compiled and not self.delay and not self.failed:
             w = self.wheel
             self._advance = self.conv.advancer(w["force"], w["position"], w["rail_displacement"],
-                                               w["rail_free_displacement"], *self._bounds)
-        return None
+                                               w["rail_free_displacement"], *self._bounds, self._top_speed())
+
+    def _top_speed(self) -> float:
+        """The speed (m/s) above which a train is warned of, once: the multirate sum's."""
+        return self.engine.MULTIRATE_TOP_SPEED if self.conv.levels and not self._warned else math.inf
+
+    def _warn_speed(self, what: str, speed: float) -> None:
+        top = self.engine.MULTIRATE_TOP_SPEED
+        self._warned = True
+        self.log(f"{what} is above the {top:g} m/s this track FMU's multirate sum was set up for: its error bound "
+                 f"grows as the square of the speed, {(speed / top) ** 2:.3g} times the 1e-3 of the peak it keeps "
+                 "up to that speed", Fmi2Status.warning)
 
     def _outputs(self, position, start: bool = False):
         u, free = self.wheel["rail_displacement"], self.wheel["rail_free_displacement"]
@@ -341,6 +355,10 @@ class TrackFmu(Fmi2Slave):
             return self._fail(f"t = {current_time:.6g} s: {type(error).__name__}: {error}")
 
     def _step(self, force, position) -> bool:
+        speed = float(np.abs(position - self._at).max()) / self.kernel.dt
+        if speed > self._top_speed():
+            self._warn_speed(f"a wheel moving at {speed:.5g} m/s", speed)
+            self._bind()
         if self.delay:
             self.conv.push(force, position)
         else:

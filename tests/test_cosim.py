@@ -1,6 +1,8 @@
 """The FMUs as FMUs, and the co-simulation against answers that do not come through FMI:
 the same library objects stepped directly, the vehicle's weight, and the frequency-domain
 moving-load solution of the core."""
+import re
+
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
@@ -157,6 +159,21 @@ def test_a_train_faster_than_the_multirate_tail_is_set_up_for_is_warned_of(smoot
     assert len(summary["fmu_warnings"]) == 1
     assert "preload_speed = 110 m/s is above the 100 m/s" in summary["fmu_warnings"][0]
     assert summary["fmu_warnings"][0].startswith("track: ")
+
+
+def test_a_train_accelerating_past_the_multirate_top_speed_is_warned_of_once(fmus):
+    """Not only the preload: a wheel that comes to move faster than MULTIRATE_TOP_SPEED
+    during the run is warned of, once, and the run goes on."""
+    folder, track, vehicle = fmus
+    steps = 40
+    text = vehicle_on_track("ramp", track.path, vehicle, folder / "ramp", 99.9, 20.0, steps * DT)
+    # From 99.9 m/s, 250 m/s^2 passes 100 m/s after 4 ms, at the 4th of 40 steps.
+    text = text.replace("[fmu.vehicle.parameters]", "[fmu.vehicle.parameters]\nacceleration = 250.0")
+    result = run(load_scenario(write_scenario(folder / "ramp.toml", text)), show_progress=False)
+    warnings = result.summary()["fmu_warnings"]
+    assert len(warnings) == 1 and warnings[0].startswith("track: ")
+    assert re.search(r"a wheel moving at 100\.\d+ m/s is above the 100 m/s", warnings[0])
+    assert result.values.shape[0] == steps + 1 and np.all(np.isfinite(result.values))
 
 
 def test_a_failing_fmu_is_named_with_its_own_message(fmus):
