@@ -11,6 +11,7 @@ positions, and the vehicle then settles on the deflected rail.
 """
 import shutil
 import time
+from collections import deque
 from ctypes import byref
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,7 +68,7 @@ class RunResult:
 class _Unit:
     """One FMU instance and its variables by name."""
 
-    def __init__(self, name: str, path: Path, log: list):
+    def __init__(self, name: str, path: Path, log: "_Log"):
         if not path.exists():
             raise ScenarioError(f"FMU '{name}': no such file {path}")
         self.name = name
@@ -113,12 +114,39 @@ class _Unit:
             raise RunError(f"FMU '{self.name}' failed in {what}: {error} ({_last_messages(self.log)})") from None
 
 
-def _last_messages(log: list) -> str:
+class _Log:
+    """What the FMUs log, bounded: an FMU that logs every step must not fill the memory.
+    The last KEEP messages (for error reports) and the first WARNINGS warnings (for the
+    result), with a count of the warnings beyond them."""
+
+    KEEP = 1000
+    WARNINGS = 100
+
+    def __init__(self):
+        self.recent = deque(maxlen=self.KEEP)  # (instance, status, message)
+        self.warnings: list[str] = []
+        self.more_warnings = 0
+
+    def append(self, entry: tuple) -> None:
+        self.recent.append(entry)
+        who, status, text = entry
+        if status == fmi2Warning:
+            if len(self.warnings) < self.WARNINGS:
+                self.warnings.append(f"{who}: {text}")
+            else:
+                self.more_warnings += 1
+
+    def warnings_kept(self) -> list[str]:
+        more = [f"(and {self.more_warnings} more warnings)"] if self.more_warnings else []
+        return self.warnings + more
+
+
+def _last_messages(log: _Log) -> str:
     """The last three messages the FMUs logged, for an error report."""
-    return "; ".join(f"{who}: {text}" for who, _, text in log[-3:]) or "no message"
+    return "; ".join(f"{who}: {text}" for who, _, text in list(log.recent)[-3:]) or "no message"
 
 
-def _prepare(scenario: Scenario, log: list) -> dict:
+def _prepare(scenario: Scenario, log: "_Log") -> dict:
     units = {}
     try:
         for entry in scenario.fmus:
@@ -266,7 +294,7 @@ class _Forecast:
 
 def run(scenario: Scenario, show_progress: bool = True) -> RunResult:
     """Run the scenario; the FMUs are freed whatever happens."""
-    log: list[tuple] = []  # (instance, status, message) as the FMUs log them
+    log = _Log()
     units = _prepare(scenario, log)
     try:
         return _run(scenario, units, log, show_progress)
@@ -274,7 +302,7 @@ def run(scenario: Scenario, show_progress: bool = True) -> RunResult:
         _free(units)
 
 
-def _run(scenario: Scenario, units: dict, log: list, show_progress: bool) -> RunResult:
+def _run(scenario: Scenario, units: dict, log: "_Log", show_progress: bool) -> RunResult:
     recorded = list(dict.fromkeys(scenario.record + scenario.contact_forces + scenario.rail_deflections))
     names = [f"{f}.{v}" for f, v in recorded]
     # Per FMU: the variables it gives for connections and records, and the inputs it takes.
@@ -371,5 +399,5 @@ def _run(scenario: Scenario, units: dict, log: list, show_progress: bool) -> Run
     out = np.empty((steps + 1, len(recorded)))
     for _, kept, columns, at in rows:
         out[:, columns] = kept[:, at]
-    warnings = [f"{who}: {text}" for who, status, text in log if status == fmi2Warning]  # errors stop the run
+    warnings = log.warnings_kept()  # errors stop the run
     return RunResult(scenario, np.arange(steps + 1) * scenario.step, names, out, wall, warnings)

@@ -2,6 +2,7 @@
 the same library objects stepped directly, the vehicle's weight, and the frequency-domain
 moving-load solution of the core."""
 import re
+import tempfile
 
 import numpy as np
 import pytest
@@ -33,9 +34,26 @@ def fmus(tmp_path_factory):
     return folder, track, vehicle
 
 
+UNPACK_ROOT = None
+
+
+@pytest.fixture(scope="module", autouse=True)
+def unpack_root(tmp_path_factory):
+    """FMUs instantiated by hand are unpacked under pytest's temporary folders (kept for
+    the last few runs only), not into a new folder of the system's each time: a track
+    FMU carries tens of MB of kernels."""
+    global UNPACK_ROOT
+    UNPACK_ROOT = tmp_path_factory.mktemp("unpacked")
+    yield
+
+
+def unpacked(path) -> str:
+    return extract(str(path), unzipdir=tempfile.mkdtemp(dir=UNPACK_ROOT))
+
+
 def slave(path, name):
     md = read_model_description(str(path))
-    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+    f = FMU2Slave(guid=md.guid, unzipDirectory=unpacked(path),
                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
     f.instantiate()
     f.setupExperiment(startTime=0.0)
@@ -117,7 +135,7 @@ def test_a_bad_input_delay_is_logged_and_every_step_refused(fmus):
     _, track, _ = fmus
     md = read_model_description(str(track.path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(track.path)),
+    f = FMU2Slave(guid=md.guid, unzipDirectory=unpacked(track.path),
                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName="delay")
     f.instantiate()
     f.setupExperiment(startTime=0.0)
@@ -302,7 +320,7 @@ def test_a_bad_vehicle_parameter_is_logged_and_every_step_refused_never_fatal(fm
     _, _, vehicle = fmus
     md = read_model_description(str(vehicle))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(vehicle)),
+    f = FMU2Slave(guid=md.guid, unzipDirectory=unpacked(vehicle),
                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bad")
     f.instantiate()
     f.setupExperiment(startTime=0.0)
@@ -313,3 +331,22 @@ def test_a_bad_vehicle_parameter_is_logged_and_every_step_refused_never_fatal(fm
         f.doStep(0.0, DT)
     f.terminate()
     f.freeInstance()
+
+
+def test_the_master_keeps_a_bounded_log_of_what_the_fmus_say():
+    """An FMU that logs every step must not fill the memory: the last messages for error
+    reports, the first warnings for the result, and a count of the rest."""
+    from fmpy.fmi2 import fmi2OK, fmi2Warning
+
+    from cosim.master import _last_messages, _Log
+
+    log = _Log()
+    for k in range(3 * _Log.KEEP):
+        log.append(("track", fmi2Warning if k % 10 == 0 else fmi2OK, f"message {k}"))
+    assert len(log.recent) == _Log.KEEP
+    last = 3 * _Log.KEEP - 1
+    assert _last_messages(log) == f"track: message {last - 2}; track: message {last - 1}; track: message {last}"
+    kept = log.warnings_kept()
+    assert kept[:2] == ["track: message 0", "track: message 10"] and len(kept) == _Log.WARNINGS + 1
+    assert kept[-1] == f"(and {3 * _Log.KEEP // 10 - _Log.WARNINGS} more warnings)"
+    assert _last_messages(_Log()) == "no message"
