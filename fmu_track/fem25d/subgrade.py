@@ -85,11 +85,8 @@ class Fem25dSubgrade:
 
     def point_compliance(self, omega) -> np.ndarray:
         """C(0, omega) = (1/pi) int_0^inf H_s d xi: one sleeper's footprint (m/N)."""
-        omega = np.atleast_1d(np.asarray(omega, float))
-        h = self.interface_compliance(_POINT_XI[None, :], omega[:, None])
-        # Trapezoid over log xi, plus the flat start [0, xi_0].
-        integral = np.trapezoid(h * _POINT_XI[None, :], np.log(_POINT_XI), axis=1) + h[:, 0] * _POINT_XI[0]
-        return integral / np.pi
+        omega = np.atleast_1d(np.asarray(omega, float))[:, None]
+        return _half_line(self.interface_compliance(_POINT_XI[None, :], omega)) / np.pi
 
     def moving_compliance(self, omega, speed: float) -> np.ndarray:
         """C_v(omega) = 1/(2 pi) int H_s(xi, omega + xi v) d xi: the footprint's compliance
@@ -98,11 +95,8 @@ class Fem25dSubgrade:
         point_compliance.  H_s is even in xi: the two half-lines, xi v added and taken."""
         omega = np.atleast_1d(np.asarray(omega, float))[:, None]
         xi = _POINT_XI[None, :]
-        total = 0.0
-        for sign in (1.0, -1.0):
-            h = self.interface_compliance(xi, omega + sign * speed * xi)
-            total = total + np.trapezoid(h * xi, np.log(_POINT_XI), axis=1) + h[:, 0] * _POINT_XI[0]
-        return total / (2 * np.pi)
+        return sum(_half_line(self.interface_compliance(xi, omega + sign * speed * xi)) for sign in (1.0, -1.0)) / (
+            2 * np.pi)
 
     def at_speed(self, speed: float) -> "Fem25dSubgrade":
         """This ground as a train at `speed` (m/s) meets it: at the dissertation's level the
@@ -173,6 +167,12 @@ class Fem25dSubgrade:
 
 
 _MOVING: dict = {}  # the dissertation level's compliances on their frequency grids
+
+
+def _half_line(h: np.ndarray) -> np.ndarray:
+    """int_0^inf h d xi for h sampled at _POINT_XI (last axis): the trapezoid over log xi,
+    plus the flat start [0, xi_0]."""
+    return np.trapezoid(h * _POINT_XI, np.log(_POINT_XI), axis=-1) + h[..., 0] * _POINT_XI[0]
 
 
 def _fade_low_loss(k: np.ndarray, omega: np.ndarray) -> np.ndarray:
