@@ -158,9 +158,12 @@ def cmd_build_track(args) -> None:
     step = _numbers(args.step, "--step")[0]
     if step <= 0:
         raise InputError(f"--step '{args.step}': expected a communication step > 0 s")
+    reach = _numbers(args.reach, "--reach")[0]
+    if reach <= 0:
+        raise InputError(f"--reach '{args.reach}': expected a distance > 0 m")
     if not args.json:
         print(f"building the track FMU of {site.name}: {wheels} wheels, kernels for a {step:g} s step ...", flush=True)
-    b = build_track_fmu(site, wheels, Path(args.out), step, _sensors(args))
+    b = build_track_fmu(site, wheels, Path(args.out), step, _sensors(args), reach=reach)
     k = b.kernel
     payload = {"fmu": str(b.path), "model_identifier": b.model_identifier, "site": site.name, "wheels": wheels,
                "step_s": step, "kernel_memory_s": k.memory, "kernel_lags": k.lags,
@@ -400,6 +403,8 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("--wheels", required=True, help="number of wheels on the modelled rail")
     bt.add_argument("--out", required=True, help="FMU file to write")
     bt.add_argument("--step", default="1e-4", help="communication step in s the kernels are built for (default 1e-4)")
+    bt.add_argument("--reach", default="20", help="m each side of a wheel the kernels reach (default 20; soft ground "
+                    "near its critical speed needs more, docs/site-format.md)")
     bt.add_argument("--rail-points", help="rail deflection sensors, m along the track, comma separated")
     bt.add_argument("--sleepers", help="sleeper sensors (displacement, acceleration, subgrade force), support numbers")
     bt.set_defaults(run=cmd_build_track)

@@ -15,9 +15,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+import numpy as np
+
 from fmu_track import convolution, fmu_slave
 from fmu_track.fmu_interface import Sensors, track_variables
-from fmu_track.kernel import Kernel, build_kernel
+from fmu_track.kernel import DEFAULT_REACH, Kernel, build_kernel
 from fmu_track.site import Site
 from vehicle_models.fmu_interface import ENGINE_MODULES as VEHICLE_ENGINE
 from vehicle_models.fmu_interface import vehicle_variables
@@ -44,19 +46,21 @@ def _digest(*parts) -> str:
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:12]
 
 
-def track_kernel(site: Site, step: float, supports: bool, cache: Path = CACHE) -> tuple[Kernel, bool]:
-    """The site's kernels for the step, from the cache under build/cache when it holds
-    them for exactly these inputs (the key hashes the whole track and every setting)."""
+def track_kernel(site: Site, step: float, supports: bool, cache: Path = CACHE,
+                 reach: float = DEFAULT_REACH) -> tuple[Kernel, bool]:
+    """The site's kernels for the step, out to `reach` m each side, from the cache under
+    build/cache when it holds them for exactly these inputs (the key hashes the whole
+    track and every setting)."""
     track = site.track()
     # v2: kernels carry ground that couples the supports, and judge the tail after the load.
-    key = _digest("kernel-v3", track, step, supports)
+    key = _digest("kernel-v3", track, step, supports, *(() if reach == DEFAULT_REACH else (reach,)))
     path = Path(cache) / f"kernel-{key}.npz"
     if path.exists():
         try:
             return Kernel.load(path), True
         except Exception:  # a damaged cache is rebuilt, never trusted
             path.unlink(missing_ok=True)
-    kernel = build_kernel(track, step, supports=supports)
+    kernel = build_kernel(track, step, supports=supports, reach=reach)
     write_atomically(path, lambda tmp: _save(kernel, tmp))
     return kernel, False
 
@@ -141,22 +145,27 @@ def package_fmu(template: Path, template_class: str, model_identifier: str, file
 
 
 def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sensors: Sensors | None = None,
-                    track_start: float = -50.0, track_end: float = 5000.0) -> TrackBuild:
-    """The track FMU for `wheels` wheels on one rail of the site, kernels for `step`."""
+                    track_start: float = -50.0, track_end: float = 5000.0, reach: float = DEFAULT_REACH) -> TrackBuild:
+    """The track FMU for `wheels` wheels on one rail of the site, kernels for `step` out to
+    `reach` m each side (soft ground near its critical speed needs more than the default,
+    docs/site-format.md)."""
     import time
 
     sensors = sensors or Sensors()
 
     if not (isinstance(wheels, int) and 1 <= wheels <= 256):
         raise ValueError(f"wheels = {wheels!r}: must be a whole number from 1 to 256")
+    if not (isinstance(reach, (int, float)) and np.isfinite(reach) and reach > 0):
+        raise ValueError(f"reach = {reach!r} m: must be a distance > 0")
     if not track_start < track_end:
         raise ValueError(f"track_start = {track_start!r} m must lie before track_end = {track_end!r} m")
     start = time.perf_counter()
-    kernel, _ = track_kernel(site, step, supports=bool(sensors.sleepers))
+    kernel, _ = track_kernel(site, step, supports=bool(sensors.sleepers), reach=reach)
     seconds = time.perf_counter() - start
     variables = track_variables(wheels, sensors, kernel.instantaneous_compliance, step, track_start, track_end,
                                 kernel.compliance_at_lag(2))
-    model_id = "Track_" + _digest(site.name, repr(site.track()), step, wheels, sensors, track_start, track_end)
+    model_id = "Track_" + _digest(site.name, repr(site.track()), step, wheels, sensors, track_start, track_end,
+                                  *(() if reach == DEFAULT_REACH else (reach,)))
     config = {
         "description": f"Track and subgrade of {site.name}: {site.description}. One rail, {wheels} wheels, "
                        f"kernels for a {step:g} s step (memory {kernel.memory:.3f} s).",

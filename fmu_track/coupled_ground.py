@@ -16,9 +16,10 @@ d kappa.  The free-rail term is the same for local and coupled ground, so
     G_coupled - G_local = -(d / 2 pi) int (K_c - K_l) S(-x_s) S(x) / ((1 + K_c S0)(1 + K_l S0)) d kappa.
 
 S is Bloch-periodic, S(m d + s) = e^{-i kappa m d} S(s), so one FFT over a uniform kappa grid
-(spectrally accurate for the periodic integrand) gives every cell m at once.  The correction
-is computed up to the highest frequency the 2.5D table resolves and faded out over its
-margin: above it the ground is the local spring and dashpot.
+(spectrally accurate for the periodic integrand) gives every cell m at once.  The coupled
+impedance turns into the local one over the 2.5D table's margin, above the highest
+frequency it resolves (Fem25dSubgrade.impedance), so the correction vanishes smoothly
+there and is computed below the margin's end only.
 """
 import numpy as np
 
@@ -49,7 +50,7 @@ def coupled_correction(track: Track, sources, receivers, omega) -> np.ndarray:
     sub = track.support.subgrade
     if not getattr(sub, "coupled", False):
         return out
-    top, band = sub.table.omega_max, sub.table.band
+    band = sub.table.band
     d = track.spacing
     cell = np.floor(receivers / d)
     within = receivers - cell * d
@@ -61,10 +62,8 @@ def coupled_correction(track: Track, sources, receivers, omega) -> np.ndarray:
     for k, w in enumerate(omega):
         if abs(w) >= band:
             continue
-        s = np.clip((abs(w) - top) / (band - top), 0.0, 1.0)
-        fade = 1 - s * s * (3 - 2 * s)
         delta = _cells(track, w, kappa, sources, places)  # (sources, places, cells)
-        out[:, :, k] = fade * delta[np.arange(sources.size)[:, None], where, m]
+        out[:, :, k] = delta[np.arange(sources.size)[:, None], where, m]
     return out
 
 

@@ -22,8 +22,14 @@ still sums to G(0).  The response at lag 0 is zero (causality); the band-limited
 transform leaves a trace there and before it, which is measured and reported as
 `acausal_fraction` and dropped.  A model with hysteretic (rate-independent) damping, as
 soils are usually given, is not causal either: its response starts before the load by a
-small precursor.  The kernels keep the response after the load; a precursor above
-ACAUSAL_TOLERANCE of the energy is refused.
+small precursor (the 2.5D ground is made causal by default, Fem25dSubgrade.causal).  The
+kernels keep the response after the load; a precursor above ACAUSAL_TOLERANCE of the
+energy is refused.
+
+The reach: a wheel moving at v meets the kernel along offset = v x lag.  Near the ground's
+wave speeds it rides with the waves, and the far offsets, which hold little of the
+kernel's energy, add up: on soft ground near its critical speed the default reach is too
+short (docs/site-format.md gives the figures).
 
 Ground that couples the supports (a 2.5D subgrade at the coupled level) enters G through
 :func:`fmu_track.coupled_ground.coupled_correction`.
@@ -42,10 +48,14 @@ TAIL_TOLERANCE = 1e-5
 MAX_WINDOW = 2**16
 # The raw tables must fit in memory beside everything else.
 MAX_BYTES = 4e9
-# Energy before the load (negative times) a kernel may drop: the hysteretic soil damping
-# of the 2.5D Kingston section leaves 3.5e-4 at the local level and 2.8e-3 coupled, where
-# the moving-load deflection then lands 1.4 to 2.7 % off (docs/site-format.md).
+# Energy before the load (negative times) a kernel may drop.  The causal 2.5D Kingston
+# section leaves 1.7e-4 at the local level and 4.3e-3 coupled (where the ground turns local
+# over the table's margin), which change the moving-load deflection by 0.02 % or less;
+# with its hysteretic loss 3.5e-4 and 2.8e-3, and 1.4 to 2.7 % off (docs/site-format.md).
 ACAUSAL_TOLERANCE = 1e-2
+# Offsets kept each side of the source (m): enough for a causal track, not for soft
+# ground near its critical speed (module docstring).
+DEFAULT_REACH = 20.0
 # Frequencies solved at once; bounds the memory of the banded solves.
 FREQUENCY_CHUNK = 1024
 
@@ -162,7 +172,7 @@ def _window(track: Track, dt: float, fold: int, tail_tolerance: float) -> int:
         n *= 2
 
 
-def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = 20.0, fold: int = 4,
+def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAULT_REACH, fold: int = 4,
                  tail_tolerance: float = TAIL_TOLERANCE, supports: bool = False) -> Kernel:
     """Kernels for the communication step `dt` (s) on a grid of d / `phases` in both the
     source position in the bay and the offset, out to where the kernel has died away (at

@@ -87,6 +87,7 @@ SUBGRADE = {
 }
 FEM25D = {
     "level": Rule("-", "text", required=False),
+    "damping_law": Rule("-", "text", required=False),
     "half_width": Rule("m", "positive", required=False),
     "depth": Rule("m", "positive", required=False),
     "max_frequency": Rule("Hz", "positive", required=False),
@@ -217,6 +218,11 @@ def _fem25d(reader: _Reader, table: dict, prefix: str, sleeper: dict) -> Fem25dS
         reader.fail(f"{prefix}.level", level, "must be 'coupled' (supports interact through the soil), 'local' (each support "
                     "on its own footprint) or 'dissertation' (each support on the footprint under a load moving at the "
                     "train's speed)")
+    law = options.pop("damping_law", "causal")
+    if law not in ("causal", "hysteretic"):
+        reader.fail(f"{prefix}.damping_law", law, "must be 'causal' (the causal counterpart of the layers' damping "
+                    "ratios, fit for the time domain) or 'hysteretic' (the same loss at every frequency, as the "
+                    "frequency-domain literature uses it; not causal)")
     xi_max = options.pop("max_wavenumber", 10.0)
     # The load reaches the subgrade through the ballast: by default over the sleeper's
     # footprint, wider where the ballast spreads it.
@@ -257,7 +263,8 @@ def _fem25d(reader: _Reader, table: dict, prefix: str, sleeper: dict) -> Fem25dS
             soil = _soil(reader, rest, where)
         blocks.append(Block(tuple((float(a), float(b)) for a, b in vertices), soil))
     return Fem25dSubgrade(tuple(layers), tuple(blocks), spec, length, width, sleeper["spacing"],
-                          coupled=level == "coupled", dissertation=level == "dissertation", xi_max=xi_max)
+                          coupled=level == "coupled", causal=law == "causal", dissertation=level == "dissertation",
+                          xi_max=xi_max)
 
 
 def _subgrade(reader: _Reader, table: dict, prefix: str, footprint_area: float, base=None, sleeper=None):

@@ -84,6 +84,7 @@ def test_run_refuses_a_bad_scenario_with_one_line(tmp_path, capsys):
     (["receptance", "nowhere", "--freqs", "1"], "nowhere: not a site file nor a packaged site"),
     (["build-track", "kingston-site1", "--wheels", "0", "--out", "x.fmu"], "--wheels '0': expected a whole number"),
     (["build-track", "kingston-site1", "--wheels", "4", "--step", "-1", "--out", "x.fmu"], "--step '-1'"),
+    (["build-track", "kingston-site1", "--wheels", "4", "--reach", "0", "--out", "x.fmu"], "--reach '0': expected a distance > 0 m"),
     (["build-vehicle", "tgv", "--out", "x.fmu"], "tgv"),
     (["build-vehicle", "acela-coach", "--irregularity", "fra:9", "--out", "x.fmu"], "fra:CLASS:SEED"),
     (["run", "missing.toml"], "missing.toml: no such scenario file"),

@@ -81,17 +81,18 @@ def test_the_cells_by_fft_equal_the_correction_summed_directly():
 
 @pytest.mark.slow
 def test_the_coupled_soft_section_follows_the_moving_load_and_carries_its_rayleigh_wave():
-    """Kingston site 1 over its swamp, coupled level, kernels for 1e-3 s.  The section's
-    hysteretic damping is not causal: the kernels drop a precursor of 2.8e-3 of their energy,
-    and at 30 and 60 m/s the time domain lands 2.7 and 1.4 % above the frequency domain
-    (docs/site-format.md); the bound is 3 %, the model's, not the 1 % of a causal track."""
+    """Kingston site 1 over its swamp, coupled level, causal damping, kernels for 1e-3 s
+    reaching 60 m: within 1 % of the frequency domain from 30 m/s to 85 m/s, 85 % of the
+    critical speed of a single load on this ground (about 100 m/s).  Near it the wheel
+    rides with the ground's waves and the default reach, 20 m, is short: 3.3 % high at
+    70 m/s and 4.9 % low at 80 m/s (docs/site-format.md)."""
     from fmu_track.convolution import held_force_response
     from fmu_track.kernel import build_kernel
     from fmu_track.moving_load import moving_loads
 
     track = load_site("kingston-site1-fem25d").track()
     dt = 1e-3
-    kernel = build_kernel(track, dt, reach=20.0)
+    kernel = build_kernel(track, dt, reach=60.0)
     assert kernel.tail_fraction < 1e-5
     assert kernel.memory > 0.5  # the soft ground carries a load's waves for long
     # The response 19.5 m away peaks a Rayleigh-wave travel time after the load: about 84
@@ -99,9 +100,13 @@ def test_the_coupled_soft_section_follows_the_moving_load_and_carries_its_raylei
     i = int(np.argmin(np.abs(kernel.offsets - 19.52)))
     arrival = (np.argmax(np.abs(kernel.tables["displacement"][0, i])) + 1) * dt
     assert 60 < 19.52 / arrival < 110
-    for speed in (30.0, 60.0):
+    for speed in (30.0, 85.0):
         steps = 2 * kernel.lags + int(2 * track.spacing / (speed * dt))
         t, u = held_force_response(kernel, lambda t, v=speed: np.array([v * t]), [1e5], steps)
         steady = slice(kernel.lags, None)
         ref = moving_loads(track, [0.0], [1e5], speed).at(speed * t[steady], t[steady])
-        assert np.abs(u[steady, 0] - ref).max() < 0.03 * ref.max()
+        assert np.abs(u[steady, 0] - ref).max() < 0.01 * ref.max(), speed
+    # The load alone on this ground: 85 m/s is past 80 % of its critical speed.
+    sweep = {v: moving_loads(track, [0.0], [1e5], v).deflection.max() for v in (85.0, 95.0, 100.0, 105.0, 110.0)}
+    critical = max(sweep, key=sweep.get)
+    assert 85.0 / critical > 0.8 and sweep[critical] > sweep[85.0]

@@ -83,7 +83,7 @@ class _LorentzTable:
     def __init__(self, a):
         self.a = a
 
-    def __call__(self, xi, omega):
+    def __call__(self, xi, omega, causal=False):
         xi, omega = np.broadcast_arrays(np.asarray(xi, float), np.asarray(omega, float))
         return 1 / (self.a**2 + xi**2) ** 2 + 0j * omega
 
@@ -91,9 +91,53 @@ class _LorentzTable:
 def _subgrade_with(table, spacing=0.6):
     from fmu_track.fem25d.subgrade import Fem25dSubgrade
 
-    sub = Fem25dSubgrade((Layer(0, 20, SOIL),), (), MeshSpec(), 1.31, 1e-9, spacing)
+    # The closed-form tables stand for the compliance as the table gives it; the damping
+    # law is the table's business (test_the_causal_ground_obeys_kramers_kronig).
+    sub = Fem25dSubgrade((Layer(0, 20, SOIL),), (), MeshSpec(), 1.31, 1e-9, spacing, causal=False)
     sub.__dict__["table"] = table  # the cached_property, set without computing
     return sub
+
+
+def _kramers_kronig_loss(real, omega, top):
+    """Im H(omega) that causality requires of Re H (e^{+i omega t}: H analytic for
+    Im omega < 0): (2 omega / pi) PV int_0^inf Re H(w) / (w^2 - omega^2) dw, on a fine
+    grid with the pole subtracted, plus the tail beyond `top`, where Re H falls as
+    -c / w^2."""
+    w = np.concatenate([np.linspace(0, 20 * omega + 1000, 200001), np.geomspace(20 * omega + 1000, top, 20001)[1:]])
+    r, r0 = real(w), real(np.array([omega]))[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = (r - r0) / (w * w - omega * omega)
+    bad = ~np.isfinite(f)  # a grid point on the pole: the smooth integrand's neighbour
+    f[bad] = np.interp(w[bad], w[~bad], f[~bad])
+    pv = np.trapezoid(f, w) + r0 * np.log(abs((top - omega) / (top + omega))) / (2 * omega)
+    c = -real(np.array([top]))[0] * top**2
+    tail = -c * (1 / (3 * top**3) + omega**2 / (5 * top**5))  # int_top^inf -c / w^4 (1 + omega^2 / w^2) dw
+    return 2 * omega / np.pi * (pv + tail)
+
+
+def test_the_causal_ground_obeys_kramers_kronig(halfspace_model):
+    # The footprint compliance of one wavenumber, hysteretic and causal (the site default).
+    # Causality ties the loss to the real part; checked by the Hilbert transform, an
+    # independent route, at frequencies across the band and beyond.
+    from fmu_track.fem25d.reduced import reduce_wavenumber
+
+    sweep = reduce_wavenumber(halfspace_model, 0.5, 2 * np.pi * 50)
+    top = 2 * np.pi * 5e4
+    real = lambda w: sweep.compliance(w, causal=True).real
+    scale = np.abs(sweep.compliance(np.linspace(0, 2 * np.pi * 50, 500))).max()
+    for f in (0.5, 3.0, 11.0, 24.0, 47.0, 200.0):
+        w = 2 * np.pi * f
+        causal, hysteretic = sweep.compliance(w, causal=True), sweep.compliance(w)
+        assert abs(_kramers_kronig_loss(real, w, top) - causal.imag) < 2e-3 * scale, f
+        assert causal.real == pytest.approx(hysteretic.real, rel=1e-12)  # the real part is kept
+        assert causal.imag <= 0  # passive: the ground takes energy
+    # The hysteretic loss is not what causality asks: near rest it is 2 beta of the
+    # compliance where causality wants next to none.
+    w = 2 * np.pi * 0.5
+    assert abs(_kramers_kronig_loss(real, w, top) - sweep.compliance(w).imag) > 1.5 * BETA * abs(sweep.compliance(w))
+    # At rest the causal ground has no loss; the hysteretic one has 2 beta.
+    assert sweep.compliance(0.0, causal=True).imag == pytest.approx(0.0, abs=1e-12 * scale)
+    assert sweep.compliance(0.0).imag == pytest.approx(-2 * BETA * abs(sweep.compliance(0.0)), rel=0.2)
 
 
 @pytest.mark.parametrize("xi0", [0.0, 0.7, 3.0, -2.2])
@@ -124,7 +168,7 @@ class _WaveTable:
     def __init__(self, a, c):
         self.a, self.c = a, c
 
-    def __call__(self, xi, omega):
+    def __call__(self, xi, omega, causal=False):
         xi, omega = np.broadcast_arrays(np.asarray(xi, float), np.asarray(omega, float))
         return 1 / (self.a**2 + xi**2 - omega**2 / self.c**2) ** 2 + 0j
 
@@ -169,6 +213,9 @@ def test_the_dissertation_level_refuses_a_time_domain_kernel_and_the_other_level
     (tmp_path / "site.toml").write_text(text.replace('level = "coupled"', 'level = "dissertation"'))
     read = load_site(str(tmp_path / "site.toml")).support.subgrade
     assert read.dissertation and not read.coupled and read.key() == ground.key()  # the same table
+    (tmp_path / "site.toml").write_text(text.replace('level = "coupled"', 'level = "coupled"\ndamping_law = "hysteretic"'))
+    read = load_site(str(tmp_path / "site.toml")).support.subgrade
+    assert not read.causal and ground.causal and read.key() == ground.key()  # the law is applied to the same table
     sub = dataclasses.replace(ground, coupled=False, dissertation=True)
     sub.__dict__["table"] = _WaveTable(1.5, 50.0)
     moving = dataclasses.replace(site, support=dataclasses.replace(site.support, subgrade=sub))
@@ -184,7 +231,7 @@ class _HystereticTable:
     omega_max = 2 * np.pi * 20.0
     band = 2 * np.pi * 26.0
 
-    def __call__(self, xi, omega):
+    def __call__(self, xi, omega, causal=False):
         xi, omega = np.broadcast_arrays(np.asarray(xi, float), np.asarray(omega, float))
         return 1 / ((1.5**2 + xi**2) ** 2 * (1 + 0.1j) - omega**2 / 1e4)
 
@@ -323,7 +370,7 @@ def test_packaged_fem25d_sites_load_with_their_sections():
 
     for name in ("kingston-site1-fem25d", "kingston-site2-fem25d"):
         sub = load_site(name).support.subgrade
-        assert isinstance(sub, Fem25dSubgrade) and sub.coupled
+        assert isinstance(sub, Fem25dSubgrade) and sub.coupled and sub.causal
         mesh = build_mesh(list(sub.layers), sub.footprint_length, sub.spec, sub.blocks)
         # Air beside the embankment is removed: no element centre above the swamp there.
         centre = mesh.nodes[mesh.elements].mean(axis=1)

@@ -108,7 +108,9 @@ def test_ground_under_the_track_moves_with_the_ballast(tmp_path):
     # Two routes to the same ground motion under a moving axle: the track's own
     # frequency-domain solution (ballast displacement, through the reduced compliance table
     # and the Bloch sum) and the section driven by the subgrade forces (direct solves,
-    # k = 0 only), averaged over the footprint across the track.
+    # k = 0 only), averaged over the footprint across the track.  The direct solves know
+    # the section's hysteretic loss only, so the track takes it too (with the causal
+    # default the two routes differ by 3 % of the peak here, docs/site-format.md).
     from fmu_track.fem25d.subgrade import Fem25dSubgrade
     from fmu_track.fourier import time_from_spectrum
     from fmu_track.ground import ground_passage
@@ -120,7 +122,7 @@ def test_ground_under_the_track_moves_with_the_ballast(tmp_path):
     soil = Soil(2 * 100.0**2 * 1900 * 1.3, 0.3, 1900.0, 0.04)
     spec = MeshSpec(half_width=20, depth=10, max_frequency=15, absorbing_thickness=20, fine_width=10)
     d = 0.6
-    ground = Fem25dSubgrade((Layer(0, 10, soil),), (), spec, 1.5, d, d, cache_dir=str(tmp_path))
+    ground = Fem25dSubgrade((Layer(0, 10, soil),), (), spec, 1.5, d, d, causal=False, cache_dir=str(tmp_path))
     track = Track(Rail(2.1e11, 3.04e-5, 60.0), d, SupportChain(1.5e8, 3e4, 150.0, 1.5e8, 5e4, 400.0, ground))
     speed, load = 40.0, 1e5
     passage = ground_passage(track, [0.0], [load], speed, executor=None)

@@ -96,6 +96,8 @@ SITE_CASES = [
      r"key 'subgrade.layer\[0\].poisson_ratio' = 0.5: must be a number in \(-1, 0.5\)"),
     ('type = "spring"\nstiffness = 2e7\ndamping = 1e5', 'type = "fem25d"\nlevel = "global"\ndepth = 10.0\n' + FEM_LAYER.format(10.0),
      r"key 'subgrade.level' = 'global': must be 'coupled'"),
+    ('type = "spring"\nstiffness = 2e7\ndamping = 1e5', 'type = "fem25d"\ndamping_law = "viscous"\ndepth = 10.0\n' + FEM_LAYER.format(10.0),
+     r"key 'subgrade.damping_law' = 'viscous': must be 'causal'"),
     ('type = "spring"\nstiffness = 2e7\ndamping = 1e5', 'type = "fem25d"\ndepth = 10.0\n' + FEM_LAYER.format(10.0) + '[[subgrade.block]]\nvertices = [[0, 0], [1, 1]]\nair = true\n',
      r"key 'subgrade.block\[0\].vertices' = \[\[0, 0\], \[1, 1\]\]: must be a list of at least three"),
 ]

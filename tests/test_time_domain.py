@@ -87,11 +87,10 @@ def test_slow_speed_ramp_follows_the_frequency_domain_at_the_instantaneous_speed
 
 @pytest.mark.slow
 def test_kernels_of_the_soft_2p5d_section_meet_the_tail_criterion_and_follow_the_moving_load():
-    """Kingston site 1 over its swamp (2.5D section, local level).  The section's damping
-    is hysteretic, which is not causal: the kernels drop a precursor of 2 to 3e-4 of their
-    energy, which holds 5 % of the static sum, and the moving-load deflection lands 1.5 to
-    2.2 % above the frequency-domain one (docs/site-format.md).  That gap is the model's,
-    so the bound here is 3 %, not the 1 % a causal track meets above."""
+    """Kingston site 1 over its swamp (2.5D section, local level), with the causal
+    counterpart of its hysteretic damping (the default): within 1 % as a causal track.
+    (With the hysteretic loss the kernels dropped a precursor of 3.5e-4 of their energy
+    and landed 1.5 to 2.2 % high, docs/site-format.md.)"""
     import dataclasses
 
     site = load_site("kingston-site1-fem25d").track()
@@ -100,13 +99,23 @@ def test_kernels_of_the_soft_2p5d_section_meet_the_tail_criterion_and_follow_the
     dt = 1e-3
     kernel = build_kernel(track, dt, phases=8, reach=20.0)
     assert kernel.tail_fraction < 1e-5
-    assert 1e-5 < kernel.acausal_fraction < 1e-3
+    assert kernel.acausal_fraction < 3e-4
     assert np.allclose(kernel.tables["displacement"].sum(axis=2), kernel.static, rtol=0, atol=1e-20)
     assert kernel.memory > 0.1  # the soft ground remembers a load far longer than the ballast
-    for speed in (30.0, 60.0):
+    def worst(track, kernel, speed):
         steps = 2 * kernel.lags + int(2 * track.spacing / (speed * dt))
         t, u = held_force_response(kernel, lambda t, v=speed: np.array([v * t]), [1e5], steps)
         steady = slice(kernel.lags, None)
         ref = moving_loads(track, [0.0], [1e5], speed).at(speed * t[steady], t[steady])
-        assert np.abs(u[steady, 0] - ref).max() < 0.03 * ref.max()
+        return np.abs(u[steady, 0] - ref).max() / ref.max()
+
+    for speed in (30.0, 60.0, 80.0):
+        assert worst(track, kernel, speed) < 0.01, speed
+    # The same section with its hysteretic loss as it is: the precursor the kernels drop
+    # is what puts it off.
+    sub = dataclasses.replace(sub, causal=False)
+    track = dataclasses.replace(track, support=dataclasses.replace(track.support, subgrade=sub))
+    kernel = build_kernel(track, dt, phases=8, reach=20.0)
+    assert kernel.acausal_fraction > 3e-4
+    assert worst(track, kernel, 30.0) > 0.012
 

@@ -37,10 +37,28 @@ class ReducedSweep:
     def order(self) -> int:
         return self.poles.size
 
-    def compliance(self, omega: np.ndarray) -> np.ndarray:
-        """Footprint compliance H(xi, omega) for real omega (any shape)."""
-        w2 = np.asarray(omega, float)[..., None] ** 2
-        return (self.residues / (self.poles - w2)).sum(axis=-1)
+    def compliance(self, omega: np.ndarray, causal: bool = False) -> np.ndarray:
+        """Footprint compliance H(xi, omega) for real omega >= 0 (any shape): of the
+        section as assembled (hysteretic loss), or `causal`, its causal counterpart.
+
+        Hysteretic loss (the same at every frequency, as soil damping ratios are given) has
+        no causal impulse response: each mode r / (p - omega^2) = rho / (s - omega) +
+        rho / (s + omega), p = s^2 with Im s > 0 and rho = r / (2 s), answers before the
+        load through its second pole, -s, which lies in the lower half-plane.  The causal
+        counterpart moves that pole to -conj(s), rho / (s - omega) + conj(rho) /
+        (conj(s) + omega): for omega >= 0 the real part is unchanged, and the imaginary
+        part is the one causality (Kramers-Kronig) requires of it.  Each mode keeps its
+        resonance and its loss there, the loss now falls to zero at rest and grows above
+        the resonance, as a viscous one does; in time, the hysteretic response's precursor
+        is folded onto the response after the load, h(t) + h(-t) for t > 0.
+        """
+        w = np.asarray(omega, float)[..., None]
+        if not causal:
+            return (self.residues / (self.poles - w * w)).sum(axis=-1)
+        s = np.sqrt(self.poles.astype(complex))
+        s = np.where(s.imag < 0, -s, s)
+        rho = self.residues / (2 * s)
+        return (rho / (s - w) + rho.conj() / (s.conj() + w)).sum(axis=-1)
 
 
 def pole_residue(a_r: np.ndarray, m_r: np.ndarray, b_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

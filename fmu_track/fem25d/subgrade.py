@@ -17,6 +17,13 @@ it) under a unit load on that footprint.  Three levels:
   quantity at frequency omega is a Bloch wave e^{-i xi_0 m d}, xi_0 = omega / v, so the
   soil under each support has the compliance (1/d) sum_k H_s(xi_0 + 2 pi k / d, omega)
   (Poisson's formula): exact for the periodic track, and where the speed enters.
+
+The soil's damping ratios are hysteretic (a loss the same at every frequency, as
+small-strain soil data give it), which answers before the load.  By default
+(`causal`) the ground takes the causal counterpart of the section's compliance, mode by
+mode of the reduced models (ReducedSweep.compliance): the real part of the compliance
+kept, the imaginary part the one causality requires of it, so that the frequency-domain
+studies and the time-domain kernels describe the same causal ground.
 """
 import hashlib
 import json
@@ -52,6 +59,7 @@ class Fem25dSubgrade:
     footprint_width: float  # m, along the track
     spacing: float  # m
     coupled: bool = True
+    causal: bool = True  # the causal counterpart of the hysteretic loss (module docstring)
     # The dissertation's level, at the train's `speed` (m/s).  Left out of repr, which keys
     # the kernel caches: the other levels do not depend on them.
     dissertation: bool = field(default=False, repr=False)
@@ -70,7 +78,8 @@ class Fem25dSubgrade:
     def key(self) -> str:
         """Hash of every input that shapes the table."""
         shape = {k: v for k, v in asdict(self).items()
-                 if k not in ("coupled", "dissertation", "speed", "cache_dir", "rigid", "spacing", "footprint_width")}
+                 if k not in ("coupled", "causal", "dissertation", "speed", "cache_dir", "rigid", "spacing",
+                              "footprint_width")}
         text = json.dumps([CACHE_VERSION, shape], sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:20]
 
@@ -81,7 +90,7 @@ class Fem25dSubgrade:
     def interface_compliance(self, xi, omega) -> np.ndarray:
         """H_s(xi, omega) (m/N per unit wavenumber density)."""
         xi = np.asarray(xi, float)
-        return self.table(xi, omega) * np.sinc(xi * self.footprint_width / (2 * np.pi)) ** 2
+        return self.table(xi, omega, self.causal) * np.sinc(xi * self.footprint_width / (2 * np.pi)) ** 2
 
     def point_compliance(self, omega) -> np.ndarray:
         """C(0, omega) = (1/pi) int_0^inf H_s d xi: one sleeper's footprint (m/N)."""
@@ -119,20 +128,41 @@ class Fem25dSubgrade:
 
     def impedance(self, omega, xi=None) -> np.ndarray:
         """Dynamic stiffness (N/m) of the ground under one rail seat: coupled (Bloch
-        wavenumber `xi`) when the level is coupled and `xi` is given, else local."""
+        wavenumber `xi`) when the level is coupled and `xi` is given, else local.
+
+        The coupled ground is the table's up to its highest frequency and the local one
+        above its margin, blended in between: the section is not resolved up there, and
+        the time-domain kernels, which add the coupling below the margin only, then
+        describe the same ground as the moving-load solution."""
         omega = np.asarray(omega, float)
-        if self.coupled and xi is not None:
-            return _fade_low_loss(1 / self.bloch_compliance(omega, xi), omega)
-        return self._footprint_impedance(omega, self._moving_table if self.dissertation else self._local_table)
+        local = self._footprint_impedance(omega, self._moving_table if self.dissertation else self._local_table)
+        if not (self.coupled and xi is not None):
+            return local
+        omega, xi = np.broadcast_arrays(omega, np.asarray(xi, float))
+        local = np.broadcast_to(local, omega.shape)
+        blend = self._margin(np.abs(omega))
+        inside = blend < 1
+        k = np.array(local, dtype=complex)
+        coupled = self._fade_low_loss(1 / self.bloch_compliance(omega[inside], xi[inside]), omega[inside])
+        k[inside] = (1 - blend[inside]) * coupled + blend[inside] * local[inside]
+        return k
+
+    def _margin(self, w: np.ndarray) -> np.ndarray:
+        """0 up to the table's highest frequency, 1 from its band on, and a smoothstep
+        between (value and slope continuous at both ends)."""
+        top, band = self.table.omega_max, self.table.band
+        s = np.clip((w - top) / (band - top), 0.0, 1.0)
+        return s * s * (3 - 2 * s)
 
     def _footprint_impedance(self, omega: np.ndarray, footprint) -> np.ndarray:
         """The local (or the dissertation's) impedance from its compliance on a grid of
         frequencies, made fit for the time domain, so that it has an impulse response (the
         coupled one gets the first of these too):
 
-        - the material damping of the section is hysteretic (rate-independent), whose
-          loss does not vanish at omega = 0; below LOW_FREQUENCY it is faded out as
-          omega / sqrt(omega^2 + omega_c^2), which leaves the impedance smooth through 0;
+        - with the section's hysteretic loss as it is (not `causal`), a loss that does not
+          vanish at omega = 0, it is faded out below LOW_FREQUENCY as
+          omega / sqrt(omega^2 + omega_c^2), which leaves the impedance smooth through 0
+          (the causal loss vanishes at rest by itself);
         - above the highest frequency the mesh resolves the section is not known; there
           the ground is the spring and dashpot that match it at that frequency (a
           footprint radiates like a dashpot at high frequency), blended in smoothly
@@ -145,10 +175,19 @@ class Fem25dSubgrade:
                      + 1j * np.interp(np.minimum(w, band), grid, values.imag))
         edge = 1 / (np.interp(top, grid, values.real) + 1j * np.interp(top, grid, values.imag))
         dashpot = edge.real + 1j * w * edge.imag / top
-        s = np.clip((w - top) / (band - top), 0.0, 1.0)
-        blend = s * s * (3 - 2 * s)  # smoothstep: value and slope continuous at both ends
-        k = _fade_low_loss((1 - blend) * table + blend * dashpot, w)
+        blend = self._margin(w)
+        k = self._fade_low_loss((1 - blend) * table + blend * dashpot, w)
         return np.where(omega < 0, k.conj(), k)
+
+    def _fade_low_loss(self, k: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        """The hysteretic loss faded out below LOW_FREQUENCY, as omega / sqrt(omega^2 +
+        omega_c^2): a loss that does not vanish at rest has no impulse response.  The
+        causal ground's loss vanishes at rest already and is left as it is."""
+        if self.causal:
+            return k
+        w = np.abs(omega)
+        omega_c = 2 * np.pi * LOW_FREQUENCY
+        return k.real + 1j * k.imag * w / np.sqrt(w * w + omega_c * omega_c)
 
     @cached_property
     def _local_table(self):
@@ -159,7 +198,7 @@ class Fem25dSubgrade:
     def _moving_table(self):
         # Kept per section, footprint and speed: studies rebuild the track for every
         # change of pad or ballast, which does not change the ground.
-        key = (self.key(), self.footprint_width, self.speed)
+        key = (self.key(), self.footprint_width, self.speed, self.causal)
         if key not in _MOVING:
             grid = np.linspace(0.0, self.table.band, 513)
             _MOVING[key] = grid, self.moving_compliance(grid, self.speed)
@@ -173,14 +212,6 @@ def _half_line(h: np.ndarray) -> np.ndarray:
     """int_0^inf h d xi for h sampled at _POINT_XI (last axis): the trapezoid over log xi,
     plus the flat start [0, xi_0]."""
     return np.trapezoid(h * _POINT_XI, np.log(_POINT_XI), axis=-1) + h[..., 0] * _POINT_XI[0]
-
-
-def _fade_low_loss(k: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """The hysteretic loss faded out below LOW_FREQUENCY, as omega / sqrt(omega^2 +
-    omega_c^2): a loss that does not vanish at rest has no impulse response."""
-    w = np.abs(omega)
-    omega_c = 2 * np.pi * LOW_FREQUENCY
-    return k.real + 1j * k.imag * w / np.sqrt(w * w + omega_c * omega_c)
 
 
 def _cache_path(sub: Fem25dSubgrade) -> Path:

@@ -34,8 +34,9 @@ class ComplianceTable:
     def xi(self) -> np.ndarray:
         return np.array([s.xi for s in self.sweeps])
 
-    def __call__(self, xi, omega) -> np.ndarray:
-        """Compliance at wavenumbers `xi` and frequencies `omega` (broadcast together).
+    def __call__(self, xi, omega, causal: bool = False) -> np.ndarray:
+        """Compliance at wavenumbers `xi` and frequencies `omega` (broadcast together), of
+        the section's hysteretic loss or its `causal` counterpart (ReducedSweep.compliance).
 
         H is even in xi and H(xi, -omega) = conj H(xi, omega).  Below the first grid
         wavenumber the first rows are used at the same omega (the section cannot tell
@@ -57,22 +58,37 @@ class ComplianceTable:
         speed = w / np.maximum(xi, 1e-300)
         i = np.clip(np.searchsorted(grid, lx) - 2, 0, n - stencil)
         # Along rays where the stencil's rays stay in the band, sliding the stencil down
-        # by up to one row at the band's top; elsewhere (fast, supersonic points, far
-        # from any ridge) at constant frequency.
+        # by up to one row at the band's top.  Elsewhere (fast, supersonic points, and
+        # points in the band's margin whose rays leave it) at constant frequency, between
+        # the two rows around the point: weights in [0, 1] keep a passive compliance
+        # passive, where a wider stencil across a ridge overshoots into an active one.
         slide = (speed * table_xi[i + stencil - 1] > self.band) & (i > 0)
         i = np.where(slide, i - 1, i)
         ray = (xi >= table_xi[0]) & (speed * table_xi[i + stencil - 1] <= self.band)
-        out = np.zeros(xi.shape, dtype=complex)
+        rows, weights, freqs = [], [], []
         for j in range(stencil):
             row = i + j
             weight = np.ones(xi.shape)
             for k in range(stencil):
                 if k != j:
                     weight *= (lx - grid[i + k]) / (grid[row] - grid[i + k])
-            wk = np.minimum(np.where(ray, speed * table_xi[row], w), self.band)
-            for r in np.unique(row):
-                sel = row == r
-                out[sel] += weight[sel] * self.sweeps[r].compliance(wk[sel])
+            rows.append(row[ray])
+            weights.append(weight[ray])
+            freqs.append(speed[ray] * table_xi[row[ray]])
+        below = np.clip(np.searchsorted(grid, lx[~ray]) - 1, 0, n - 2) if n > 1 else np.zeros((~ray).sum(), int)
+        t = np.clip((lx[~ray] - grid[below]) / (grid[np.minimum(below + 1, n - 1)] - grid[below] + 1e-300), 0.0, 1.0)
+        for row, weight in ((below, 1 - t), (np.minimum(below + 1, n - 1), t)):
+            rows.append(row)
+            weights.append(weight)
+            freqs.append(w[~ray])
+        flat = np.zeros(ray.sum() * stencil + 2 * (~ray).sum(), dtype=complex)
+        where = np.concatenate([np.flatnonzero(ray)] * stencil + [np.flatnonzero(~ray)] * 2)
+        row, weight, wk = np.concatenate(rows), np.concatenate(weights), np.minimum(np.concatenate(freqs), self.band)
+        for r in np.unique(row):
+            sel = row == r
+            flat[sel] = weight[sel] * self.sweeps[r].compliance(wk[sel], causal)
+        out = np.bincount(where, flat.real, xi.size) + 1j * np.bincount(where, flat.imag, xi.size)
+        out = out.reshape(xi.shape)
         out *= scale
         return np.where(omega < 0, out.conj(), out)
 
