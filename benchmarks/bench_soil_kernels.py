@@ -13,13 +13,10 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from fmu_track.convolution import held_force_response  # noqa: E402
+from cosim.studies import kernel_check  # noqa: E402
 from fmu_track.kernel import build_kernel  # noqa: E402
-from fmu_track.moving_load import moving_loads  # noqa: E402
 from fmu_track.site import load_site  # noqa: E402
 
 
@@ -43,15 +40,9 @@ def main():
           f"{kernel.lags} lags ({kernel.memory:.3f} s) x {kernel.offsets.size} offsets, {size:.0f} MB; "
           f"tail {kernel.tail_fraction:.2g}, precursor {kernel.acausal_fraction:.2g}")
     for speed in (float(v) for v in args.speeds.split(",")):
-        steps = 2 * kernel.lags + int(2 * track.spacing / (speed * dt))
-        t, u = held_force_response(kernel, lambda t, v=speed: np.array([v * t]), [1e5], steps)
-        u = u[:, 0]
-        steady = slice(kernel.lags, None)
-        ref = moving_loads(track, [0.0], [1e5], speed).at(speed * t[steady], t[steady])
-        print(f"  {speed:g} m/s: peak {1e3 * u[steady].max():.3f} mm against {1e3 * ref.max():.3f} mm "
-              f"({100 * (u[steady].max() / ref.max() - 1):+.1f} %), largest difference "
-              f"{100 * np.abs(u[steady] - ref).max() / ref.max():.1f} % of the peak")
-
+        c = kernel_check(track, kernel, speed)
+        print(f"  {speed:g} m/s: peak {1e8 * c.time_domain:.3f} mm against {1e8 * c.frequency_domain:.3f} mm "
+              f"({100 * c.peak_difference:+.1f} %), largest difference {100 * c.largest_difference:.1f} % of the peak")
 
 if __name__ == "__main__":
     main()

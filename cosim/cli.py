@@ -161,6 +161,9 @@ def cmd_build_track(args) -> None:
     reach = _numbers(args.reach, "--reach")[0]
     if reach <= 0:
         raise InputError(f"--reach '{args.reach}': expected a distance > 0 m")
+    checks = _numbers(args.check, "--check") if args.check else []
+    if any(v <= 0 for v in checks):
+        raise InputError(f"--check '{args.check}': speeds must be > 0 km/h")
     if not args.json:
         print(f"building the track FMU of {site.name}: {wheels} wheels, kernels for a {step:g} s step ...", flush=True)
     b = build_track_fmu(site, wheels, Path(args.out), step, _sensors(args), reach=reach)
@@ -169,9 +172,24 @@ def cmd_build_track(args) -> None:
                "step_s": step, "kernel_memory_s": k.memory, "kernel_lags": k.lags,
                "kernel_reach_m": [float(k.offsets[0]), float(k.offsets[-1])], "tail_energy_fraction": k.tail_fraction,
                "instantaneous_compliance_m_per_n": k.instantaneous_compliance, "kernel_s": round(b.seconds_kernel, 2)}
-    _emit(args, payload, f"{b.path}: track FMU {b.model_identifier}, kernel memory {k.memory:.3f} s "
-          f"({k.lags} steps), reach {k.offsets[0]:.1f} to {k.offsets[-1]:.1f} m, energy beyond the cuts "
-          f"{k.tail_fraction:.1e}, kernels ready in {b.seconds_kernel:.1f} s")
+    lines = [f"{b.path}: track FMU {b.model_identifier}, kernel memory {k.memory:.3f} s "
+             f"({k.lags} steps), reach {k.offsets[0]:.1f} to {k.offsets[-1]:.1f} m, energy beyond the cuts "
+             f"{k.tail_fraction:.1e}, kernels ready in {b.seconds_kernel:.1f} s"]
+    if checks:
+        from .studies import kernel_check, kmh_to_ms
+
+        payload["kernel_check"] = []
+        for kmh in checks:
+            c = kernel_check(site.track(), k, kmh_to_ms(kmh))
+            payload["kernel_check"].append({
+                "speed_kmh": kmh, "time_domain_mm_per_100kn": round(1e8 * c.time_domain, 4),
+                "frequency_domain_mm_per_100kn": round(1e8 * c.frequency_domain, 4),
+                "peak_difference_percent": round(100 * c.peak_difference, 2),
+                "largest_difference_percent": round(100 * c.largest_difference, 2)})
+            lines.append(f"  a load moving at {kmh:g} km/h: {1e8 * c.time_domain:.3f} mm per 100 kN over the kernels, "
+                         f"{1e8 * c.frequency_domain:.3f} mm in the frequency domain ({100 * c.peak_difference:+.2f} %), "
+                         f"largest difference {100 * c.largest_difference:.2f} % of the peak")
+    _emit(args, payload, "\n".join(lines))
 
 
 def _irregularity(text):
@@ -405,6 +423,8 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("--step", default="1e-4", help="communication step in s the kernels are built for (default 1e-4)")
     bt.add_argument("--reach", default="20", help="m each side of a wheel the kernels reach (default 20; soft ground "
                     "near its critical speed needs more, docs/site-format.md)")
+    bt.add_argument("--check", help="speeds in km/h, comma separated: a load moving at each over the kernels against "
+                    "the frequency-domain moving-load solution")
     bt.add_argument("--rail-points", help="rail deflection sensors, m along the track, comma separated")
     bt.add_argument("--sleepers", help="sleeper sensors (displacement, acceleration, subgrade force), support numbers")
     bt.set_defaults(run=cmd_build_track)

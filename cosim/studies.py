@@ -81,6 +81,37 @@ def peak_deflection(site: Site, train: Train, speed: float, passage=None) -> Def
                       peak["offset_from_axle"], talbot)
 
 
+@dataclass(frozen=True)
+class KernelCheck:
+    """A constant load moving over the track FMU's kernels against the frequency-domain
+    moving-load solution: peak rail deflection under the load (m per N) and the largest
+    difference over the steady passage, relative to the frequency-domain peak."""
+
+    speed: float  # m/s
+    time_domain: float
+    frequency_domain: float
+    largest_difference: float
+
+    @property
+    def peak_difference(self) -> float:
+        return self.time_domain / self.frequency_domain - 1
+
+
+def kernel_check(track, kernel, speed: float) -> KernelCheck:
+    """One newton moving at `speed` (m/s) from x = 0 over the kernels for as many steps as
+    their memory and two bays take: the time domain as the track FMU computes it."""
+    from fmu_track.convolution import held_force_response
+
+    if not (np.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed = {speed!r} m/s: must be > 0")
+    steps = 2 * kernel.lags + int(np.ceil(2 * track.spacing / (speed * kernel.dt)))
+    t, u = held_force_response(kernel, lambda t: np.array([speed * t]), [1.0], steps)
+    steady = slice(kernel.lags, None)
+    ref = moving_loads(track, [0.0], [1.0], speed).at(speed * t[steady], t[steady])
+    peak = float(ref.max())
+    return KernelCheck(speed, float(u[steady, 0].max()), peak, float(np.abs(u[steady, 0] - ref).max() / peak))
+
+
 def write_history_csv(passage, path: Path) -> None:
     """Deflection histories (mm): at a sleeper, at midspan, and under every axle."""
     d = passage.spacing

@@ -144,3 +144,17 @@ def test_soil_csv_and_plot_writers(tmp_path):
     assert len(rows) == 4 and rows[1]["y_m"] == "8" and float(rows[1]["imag_m_per_n"]) == -1e-10
     plot_soil([5.0, 10.0], [4.0, 8.0], u, tmp_path / "s.png", "test")
     assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_build_track_checks_its_kernels_against_the_moving_load_solution(capsys, tmp_path):
+    code, out, _ = run(capsys, "build-track", "kingston-site1", "--wheels", "1", "--step", "5e-4", "--out",
+                       str(tmp_path / "track.fmu"), "--check", "150,300", "--json")
+    assert code == 0
+    checks = json.loads(out)["kernel_check"]
+    assert [c["speed_kmh"] for c in checks] == [150.0, 300.0]
+    for c in checks:
+        assert 1.5 < c["frequency_domain_mm_per_100kn"] < 2.5  # the spring site under 100 kN
+        assert abs(c["peak_difference_percent"]) < 1 and 0 < c["largest_difference_percent"] < 1
+    code, _, err = run(capsys, "build-track", "kingston-site1", "--wheels", "1", "--out", str(tmp_path / "x.fmu"),
+                       "--check", "150,-3")
+    assert code == 2 and "--check '150,-3': speeds must be > 0 km/h" in err
