@@ -17,9 +17,8 @@ d kappa.  The free-rail term is the same for local and coupled ground, so
 
 S is Bloch-periodic, S(m d + s) = e^{-i kappa m d} S(s), so one FFT over a uniform kappa grid
 (spectrally accurate for the periodic integrand) gives every cell m at once.  The coupled
-impedance turns into the local one over the 2.5D table's margin, above the highest
-frequency it resolves (Fem25dSubgrade.impedance), so the correction vanishes smoothly
-there and is computed below the margin's end only.
+impedance turns into the local one above the 2.5D table (Fem25dSubgrade.impedance), so
+the correction vanishes smoothly there and is computed below `coupled_band` only.
 """
 import numpy as np
 
@@ -36,13 +35,13 @@ def coupling_band(track: Track) -> float:
     """The angular frequency (rad/s) below which the ground couples the supports; 0 if it
     does not."""
     sub = track.support.subgrade
-    return float(sub.table.band) if getattr(sub, "coupled", False) else 0.0
+    return float(sub.coupled_band) if getattr(sub, "coupled", False) else 0.0
 
 
 def coupled_correction(track: Track, sources, receivers, omega) -> np.ndarray:
     """G_coupled - G_local (m/N), shape (len(sources), receivers.shape[1], len(omega)), for
     receivers (len(sources), n) at absolute positions (m); zero where the ground does not
-    couple the supports or above the table's band."""
+    couple the supports or above the ground's coupled_band."""
     sources = np.atleast_1d(np.asarray(sources, float))
     receivers = np.asarray(receivers, float).reshape(sources.size, -1)
     omega = np.atleast_1d(np.asarray(omega, float))
@@ -50,7 +49,7 @@ def coupled_correction(track: Track, sources, receivers, omega) -> np.ndarray:
     sub = track.support.subgrade
     if not getattr(sub, "coupled", False):
         return out
-    band = sub.table.band
+    band = sub.coupled_band
     d = track.spacing
     cell = np.floor(receivers / d)
     within = receivers - cell * d

@@ -49,15 +49,16 @@ MAX_WINDOW = 2**16
 # The raw tables must fit in memory beside everything else.
 MAX_BYTES = 4e9
 # Energy before the load (negative times) a kernel may drop.  The causal 2.5D Kingston
-# section leaves 1.7e-4 at the local level and 4.3e-3 coupled (where the ground turns local
-# over the table's margin), which change the moving-load deflection by 0.02 % or less;
-# with its hysteretic loss 3.5e-4 and 2.8e-3, and 1.4 to 2.7 % off (docs/site-format.md).
+# section leaves 1.7e-4 at the local level and 1.4e-3 coupled, which matter little; with
+# its hysteretic loss 3.5e-4 and 2.8e-3, and 1.4 to 2.7 % off (docs/site-format.md).
 ACAUSAL_TOLERANCE = 1e-2
 # Offsets kept each side of the source (m): enough for a causal track, not for soft
 # ground near its critical speed (module docstring).
 DEFAULT_REACH = 20.0
 # Frequencies solved at once; bounds the memory of the banded solves.
 FREQUENCY_CHUNK = 1024
+# The spectra of the source positions solved on one stretch may take this much memory.
+SPECTRA_BYTES = 1e9
 
 
 # Kernel tables: rail displacement (m/N) and velocity (m/s/N) at any receiver, and, for
@@ -172,6 +173,16 @@ def _window(track: Track, dt: float, fold: int, tail_tolerance: float) -> int:
         n *= 2
 
 
+def _fill(raw: dict, static: np.ndarray, p: int, rows: np.ndarray, coupled: np.ndarray, low: np.ndarray,
+          omega: np.ndarray, dt: float, fold: int, n: int, factors: dict) -> None:
+    """Source position p's tables from its spectra (offsets, omega), the coupled ground's
+    correction added below its band."""
+    rows[:, low] += coupled
+    for name, table in raw.items():
+        table[p] = _samples(rows, omega, dt, fold, n, factors[name])
+    static[p] = rows[:, 0].real
+
+
 def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAULT_REACH, fold: int = 4,
                  tail_tolerance: float = TAIL_TOLERANCE, supports: bool = False) -> Kernel:
     """Kernels for the communication step `dt` (s) on a grid of d / `phases` in both the
@@ -219,15 +230,19 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
         # Ground that couples the supports adds its correction below the table's band.
         low = np.flatnonzero(np.abs(omega) < coupling_band(track))
         coupled = coupled_correction(track, sources, sources[:, None] + offsets[None, :], omega[low])
-        for p, source in enumerate(sources):
-            rows = np.concatenate([
-                greens(track, source + offsets, [source], omega[i:i + FREQUENCY_CHUNK])[:, :, 0]
-                for i in range(0, omega.size, FREQUENCY_CHUNK)
-            ]).T
-            rows[:, low] += coupled[p]
-            for name in names:
-                raw[name][p] = _samples(rows, omega, dt, fold, n, factors[name])
-            static[p] = rows[:, 0].real
+        # Source positions in groups whose spectra fit SPECTRA_BYTES: one stretch serves a
+        # group, its elements and banded factorisations shared.
+        group = int(max(1, min(phases, SPECTRA_BYTES // (16 * offsets.size * omega.size))))
+        for first in range(0, phases, group):
+            members = np.arange(first, min(phases, first + group))
+            cells = np.round((sources[members, None] + offsets[None, :]) / step).astype(int)
+            points, where = np.unique(cells, return_inverse=True)
+            where = where.reshape(cells.shape)
+            columns = np.concatenate([greens(track, points * step, sources[members], omega[i:i + FREQUENCY_CHUNK])
+                                      for i in range(0, omega.size, FREQUENCY_CHUNK)])  # (omega, points, members)
+            for j, p in enumerate(members):
+                _fill(raw, static, p, columns[:, where[j], j].T, coupled[p], low, omega, dt, fold, n, factors)
+            del columns
         energy = (raw["displacement"] ** 2).sum(axis=(0, 1))
         # Half the tolerance goes to the time cut, half to the offset cut.  The transform
         # is periodic: the response after the load is judged on the first half of the

@@ -121,11 +121,11 @@ def build_stretch(track: Track, positions: np.ndarray, omega_max: float) -> Stre
     x = np.concatenate([supports * d, positions])
     x = np.sort(x)
     x = x[np.concatenate([[True], np.diff(x) > NODE_TOLERANCE])]
-    # Sub-divide every gap so no element nears its clamped-clamped pole.
-    n_sub = subdivisions(track.rail, omega_max, d)
-    if n_sub > 1:
-        gaps = np.diff(x)
-        extra = [x[i] + gaps[i] * np.arange(1, n_sub) / n_sub for i in range(gaps.size)]
+    # Sub-divide each gap so no element nears its clamped-clamped pole.
+    gaps = np.diff(x)
+    counts = [subdivisions(track.rail, omega_max, g) for g in gaps]
+    extra = [x[i] + gaps[i] * np.arange(1, n) / n for i, n in enumerate(counts) if n > 1]
+    if extra:
         x = np.sort(np.concatenate([x] + extra))
     m = np.rint(x / d)
     on_support = np.abs(x - m * d) <= NODE_TOLERANCE

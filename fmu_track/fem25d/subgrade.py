@@ -46,6 +46,10 @@ CACHE_VERSION = 2  # 2: moments continued at nearby shifts (reduced.py)
 HARMONICS = 12
 # Hz: below this the hysteretic loss of the ground's impedance fades out (causality).
 LOW_FREQUENCY = 0.5
+# The coupled ground turns into the local one from this multiple of the table's highest
+# frequency to the same multiple of its band: the moving-load solution puts a good part of
+# a train's response near critical speed above the table (docs/site-format.md).
+COUPLED_TOP = 2.0
 # Wavenumbers (rad/m) for the footprint impedance integral of the local level.
 _POINT_XI = np.geomspace(1e-3, 2e3, 700)
 
@@ -130,22 +134,28 @@ class Fem25dSubgrade:
         """Dynamic stiffness (N/m) of the ground under one rail seat: coupled (Bloch
         wavenumber `xi`) when the level is coupled and `xi` is given, else local.
 
-        The coupled ground is the table's up to its highest frequency and the local one
-        above its margin, blended in between: the section is not resolved up there, and
-        the time-domain kernels, which add the coupling below the margin only, then
-        describe the same ground as the moving-load solution."""
+        The coupled ground is the table's (carried past its band by self-similarity) up to
+        COUPLED_TOP times the table's highest frequency and the local one from
+        COUPLED_TOP times its band on, blended in between: the time-domain kernels add the
+        coupling below `coupled_band` only, and so describe the same ground as the
+        moving-load solution."""
         omega = np.asarray(omega, float)
         local = self._footprint_impedance(omega, self._moving_table if self.dissertation else self._local_table)
         if not (self.coupled and xi is not None):
             return local
         omega, xi = np.broadcast_arrays(omega, np.asarray(xi, float))
         local = np.broadcast_to(local, omega.shape)
-        blend = self._margin(np.abs(omega))
+        blend = self._margin(np.abs(omega) / COUPLED_TOP)
         inside = blend < 1
         k = np.array(local, dtype=complex)
         coupled = self._fade_low_loss(1 / self.bloch_compliance(omega[inside], xi[inside]), omega[inside])
         k[inside] = (1 - blend[inside]) * coupled + blend[inside] * local[inside]
         return k
+
+    @property
+    def coupled_band(self) -> float:
+        """Angular frequency (rad/s) from which the coupled ground is the local one."""
+        return COUPLED_TOP * self.table.band
 
     def _margin(self, w: np.ndarray) -> np.ndarray:
         """0 up to the table's highest frequency, 1 from its band on, and a smoothstep
