@@ -127,7 +127,8 @@ def element_stiffness(rail: Rail, omega: np.ndarray, length: float) -> np.ndarra
     return k
 
 
-def subdivisions(rail: Rail, omega_max: float, length: float) -> int:
-    """Number of equal elements a rail length needs so each stays below the pole."""
+def subdivisions(rail: Rail, omega_max: float, length) -> np.ndarray:
+    """Number of equal elements each rail length needs so each element stays below the
+    pole."""
     lam = float(rail.free_wavenumber(abs(omega_max)))
-    return max(1, int(np.ceil(lam * length / MAX_ELEMENT_LAMBDA_L)))
+    return np.maximum(1, np.ceil(lam * np.asarray(length, float) / MAX_ELEMENT_LAMBDA_L)).astype(int)

@@ -123,7 +123,7 @@ def build_stretch(track: Track, positions: np.ndarray, omega_max: float) -> Stre
     x = x[np.concatenate([[True], np.diff(x) > NODE_TOLERANCE])]
     # Sub-divide each gap so no element nears its clamped-clamped pole.
     gaps = np.diff(x)
-    counts = [subdivisions(track.rail, omega_max, g) for g in gaps]
+    counts = subdivisions(track.rail, omega_max, gaps)
     extra = [x[i] + gaps[i] * np.arange(1, n) / n for i, n in enumerate(counts) if n > 1]
     if extra:
         x = np.sort(np.concatenate([x] + extra))

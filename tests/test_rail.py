@@ -55,3 +55,5 @@ def test_elements_are_split_below_the_clamped_pole():
     assert subdivisions(rail, 0.0, 0.61) == 1
     n = subdivisions(rail, 2 * np.pi * 5000, 0.61)
     assert float(rail.free_wavenumber(2 * np.pi * 5000)) * 0.61 / n <= 3.0
+    # Each gap by its own length: an eighth of a bay needs no split at 5 kHz.
+    assert n > 1 and list(subdivisions(rail, 2 * np.pi * 5000, [0.61, 0.61 / 8])) == [n, 1]
