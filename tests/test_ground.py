@@ -110,7 +110,7 @@ def test_ground_under_the_track_moves_with_the_ballast(tmp_path):
     # and the Bloch sum) and the section driven by the subgrade forces (direct solves,
     # k = 0 only), averaged over the footprint across the track.  The direct solves know
     # the section's hysteretic loss only, so the track takes it too (with the causal
-    # default the two routes differ by 3 % of the peak here, docs/site-format.md).
+    # default the two routes differ by 2.4 % in peak and by 4 % of it at most here).
     from fmu_track.fem25d.subgrade import Fem25dSubgrade
     from fmu_track.fourier import time_from_spectrum
     from fmu_track.ground import ground_passage
