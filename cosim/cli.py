@@ -179,8 +179,9 @@ def cmd_build_track(args) -> None:
         from .studies import kernel_check, kmh_to_ms
 
         payload["kernel_check"] = []
+        track = site.track()
         for kmh in checks:
-            c = kernel_check(site.track(), k, kmh_to_ms(kmh))
+            c = kernel_check(track, k, kmh_to_ms(kmh))
             payload["kernel_check"].append({
                 "speed_kmh": kmh, "time_domain_mm_per_100kn": round(1e8 * c.time_domain, 4),
                 "frequency_domain_mm_per_100kn": round(1e8 * c.frequency_domain, 4),

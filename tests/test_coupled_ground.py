@@ -89,7 +89,7 @@ def test_the_coupled_soft_section_follows_the_moving_load_and_carries_its_raylei
     wheel rides with the ground's waves: the default reach, 20 m, lands 2.8 % high at
     70 m/s and 5.7 % low at 80 m/s, and 60 m still leaves 1.2 % at 80 m/s and 1.5 % at
     85 m/s (docs/site-format.md)."""
-    from fmu_track.convolution import held_force_response
+    from cosim.studies import kernel_check
     from fmu_track.kernel import build_kernel
     from fmu_track.moving_load import moving_loads
 
@@ -104,11 +104,7 @@ def test_the_coupled_soft_section_follows_the_moving_load_and_carries_its_raylei
     arrival = (np.argmax(np.abs(kernel.tables["displacement"][0, i])) + 1) * dt
     assert 60 < 19.52 / arrival < 110
     for speed in (30.0, 70.0):
-        steps = 2 * kernel.lags + int(2 * track.spacing / (speed * dt))
-        t, u = held_force_response(kernel, lambda t, v=speed: np.array([v * t]), [1e5], steps)
-        steady = slice(kernel.lags, None)
-        ref = moving_loads(track, [0.0], [1e5], speed).at(speed * t[steady], t[steady])
-        assert np.abs(u[steady, 0] - ref).max() < 0.01 * ref.max(), speed
+        assert kernel_check(track, kernel, speed).largest_difference < 0.01, speed
     # The load alone on this ground: 70 m/s is 70 % of its critical speed.
     sweep = {v: moving_loads(track, [0.0], [1e5], v).deflection.max() for v in (70.0, 95.0, 100.0, 105.0, 110.0)}
     critical = max(sweep, key=sweep.get)

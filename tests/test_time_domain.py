@@ -3,6 +3,7 @@ moving-load solution of the core (an independent method: Floquet closed form, eq
 import numpy as np
 import pytest
 
+from cosim.studies import kernel_check
 from fmu_track.convolution import Convolution, held_force_response
 from fmu_track.kernel import build_kernel
 from fmu_track.moving_load import moving_loads
@@ -49,13 +50,9 @@ def test_critical_speed_of_the_test_track_is_near_130_m_per_s(track):
 @pytest.mark.parametrize("speed", [30.0, 100.0, 130.0])
 def test_constant_moving_load_matches_the_frequency_domain(kernel, track, speed):
     """Within 1 % in peak and history, up to the critical speed (130 m/s on this track)."""
-    load = 1e5
-    steps = 2 * kernel.lags + int(2 * track.spacing / (speed * DT))
-    t, u = held_force_response(kernel, lambda t: np.array([speed * t]), [load], steps)
-    steady = slice(kernel.lags, None)  # the kernel forgets the start after `lags` steps
-    ref = moving_loads(track, [0.0], [load], speed).at(speed * t[steady], t[steady])
-    assert abs(u[steady, 0].max() / ref.max() - 1) < 0.01
-    assert np.abs(u[steady, 0] - ref).max() < 0.01 * ref.max()
+    check = kernel_check(track, kernel, speed)
+    assert abs(check.peak_difference) < 0.01
+    assert check.largest_difference < 0.01
 
 
 def test_two_axles_of_a_bogie_match_the_frequency_domain(kernel, track):
@@ -102,20 +99,13 @@ def test_kernels_of_the_soft_2p5d_section_meet_the_tail_criterion_and_follow_the
     assert kernel.acausal_fraction < 3e-4
     assert np.allclose(kernel.tables["displacement"].sum(axis=2), kernel.static, rtol=0, atol=1e-20)
     assert kernel.memory > 0.1  # the soft ground remembers a load far longer than the ballast
-    def worst(track, kernel, speed):
-        steps = 2 * kernel.lags + int(2 * track.spacing / (speed * dt))
-        t, u = held_force_response(kernel, lambda t, v=speed: np.array([v * t]), [1e5], steps)
-        steady = slice(kernel.lags, None)
-        ref = moving_loads(track, [0.0], [1e5], speed).at(speed * t[steady], t[steady])
-        return np.abs(u[steady, 0] - ref).max() / ref.max()
-
     for speed in (30.0, 60.0, 80.0):
-        assert worst(track, kernel, speed) < 0.01, speed
+        assert kernel_check(track, kernel, speed).largest_difference < 0.01, speed
     # The same section with its hysteretic loss as it is: the precursor the kernels drop
     # is what puts it off.
     sub = dataclasses.replace(sub, causal=False)
     track = dataclasses.replace(track, support=dataclasses.replace(track.support, subgrade=sub))
     kernel = build_kernel(track, dt, phases=8, reach=20.0)
     assert kernel.acausal_fraction > 3e-4
-    assert worst(track, kernel, 30.0) > 0.012
+    assert kernel_check(track, kernel, 30.0).largest_difference > 0.012
 
