@@ -94,7 +94,8 @@ class Convolution:
         self._tail = _Tail(self._tables, levels, n_sources, sorted(self._tail_tables))
         self.levels = levels
         self._no_levels = np.zeros((6, 0), dtype=np.int64)
-        self._advance_levels = self._tail.levels if self._index["displacement"] in self._tail_tables else self._no_levels
+        shown = self._index.get("displacement")  # the fixed-force kernels of defects have none
+        self._advance_levels = self._tail.levels if shown in self._tail_tables else self._no_levels
 
     @property
     def steps(self) -> int:
@@ -266,12 +267,105 @@ class Convolution:
         return np.stack([x * self._inv_step, (1 - w) * f, w * f]), np.stack([p0, (p0 + 1) % n_phase])
 
 
-def held_force_response(kernel, position, forces, steps: int) -> tuple[np.ndarray, np.ndarray]:
+class WithDefects:
+    """The convolution of a track with local defects: the periodic kernels carry the wheels
+    and, at the defects, fixed forces that follow from the wheels' forces through the
+    defects' own kernels (fmu_track.defects).  The same calls as Convolution, on the
+    wheels alone; no compiled advancer (each step makes a few calls of each sum).
+
+    The free displacement (advance, and response one step ahead) includes the fixed
+    forces of the next step as the forces so far make them; what the next step's wheel
+    forces add to those within that step is left out (the defect's reaction within one
+    step of a force that began in it, times the rail's one-step compliance: a second-order
+    term of the instantaneous compliance)."""
+
+    def __init__(self, kernel, defects, positions, n_wheels: int, compiled: bool | None = None,
+                 plan: dict | None = None):
+        self.positions = np.asarray(positions, float)
+        self.kernel, self.wheels = kernel, n_wheels
+        self.main = Convolution(kernel, n_wheels + self.positions.size, compiled, plan=plan)
+        self.fixed = Convolution(defects, n_wheels, self.main.compiled, multirate=False)
+        self.lags, self.levels, self.compiled = self.main.lags, self.main.levels, self.main.compiled
+        names = [f"defect_{k}" for k in range(self.positions.size)]
+        self._now = [(name, 0) for name in names]
+        self._next = [(name, 1) for name in names]
+        self._u = np.zeros(n_wheels + self.positions.size)
+        self._ahead = np.zeros_like(self._u)
+
+    @property
+    def steps(self) -> int:
+        return self.main.steps
+
+    def clear(self) -> None:
+        self.main.clear()
+        self.fixed.clear()
+
+    def _forces(self, forces, positions):
+        """Record the wheels' forces; all forces and positions of the coming step."""
+        f, x = np.asarray(forces, float), np.asarray(positions, float)
+        self.fixed.push(f, x)
+        at_defects = np.diagonal(np.array(self.fixed.responses(self.positions, self._now)))
+        return np.concatenate([f, at_defects]), np.concatenate([x, self.positions])
+
+    def fixed_forces(self, ahead: int = 0) -> np.ndarray:
+        """The forces (N, downward, on the rail) at the defects over the newest step, or the
+        next one (`ahead` = 1) from the wheel forces so far."""
+        return np.diagonal(np.array(self.fixed.responses(self.positions, self._next if ahead else self._now)))
+
+    def push(self, forces, positions) -> None:
+        self.main.push(*self._forces(forces, positions))
+
+    def responses(self, receivers, wanted) -> list[np.ndarray]:
+        out = self.main.responses(receivers, wanted)
+        for row, (name, ahead) in zip(out, wanted):
+            if ahead > 1 or (ahead == 1 and name != "displacement"):
+                raise ValueError(f"{name} {ahead} steps ahead: a track with defects gives the displacement one step "
+                                 "ahead at most")
+            if ahead == 1:
+                row += self._next_fixed(receivers)
+        return out
+
+    def response(self, name: str, receivers, ahead: int = 0) -> np.ndarray:
+        return self.responses(receivers, [(name, ahead)])[0]
+
+    def _next_fixed(self, receivers) -> np.ndarray:
+        """What the next step's fixed forces, as the forces so far make them, add at the
+        end of that step."""
+        return self.main.one_step_compliance(receivers, self.positions) @ self.fixed_forces(ahead=1)
+
+    def start(self, before, positions, displacement, free) -> None:
+        x = np.asarray(positions, float)
+        fixed = np.broadcast_to(self.positions, (2, self.positions.size))
+        self.main.start(np.concatenate([np.asarray(before, float), fixed], axis=1), np.concatenate([x, self.positions]),
+                        self._u, self._ahead)
+        self._finish(displacement, free)
+
+    def advance(self, forces, positions, displacement, free) -> None:
+        f, x = np.asarray(forces, float), np.asarray(positions, float)
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(x))):
+            raise ValueError(f"advance: forces {f.tolist()} N and positions {x.tolist()} m must be finite")
+        self.main.advance(*self._forces(f, x), self._u, self._ahead)
+        self._finish(displacement, free)
+
+    def _finish(self, displacement, free) -> None:
+        n = self.wheels
+        displacement[:] = self._u[:n]
+        # Where the main convolution put each wheel for the free displacement.
+        free[:] = self._ahead[:n] + self._next_fixed(self.main._free_state[1:n + 1])
+
+
+def held_force_response(kernel, position, forces, steps: int, defects=None,
+                        defect_positions=()) -> tuple[np.ndarray, np.ndarray]:
     """Rail displacement under each wheel at the end of each of `steps` steps, the wheels
     at position(t) (m, an array per time) and their constant forces (N) held at each
     step's mid-point position: the plain time-domain answer for loads moving along any
-    speed history.  Returns the times (s) and the displacements (steps, wheels)."""
-    conv = Convolution(kernel, len(forces))
+    speed history.  With `defects` (the fixed-force kernels of fmu_track.defects, the
+    defects at `defect_positions`), the track with those defects.  Returns the times (s)
+    and the displacements (steps, wheels)."""
+    if defects is None:
+        conv = Convolution(kernel, len(forces))
+    else:
+        conv = WithDefects(kernel, defects, defect_positions, len(forces))
     out = np.empty((steps, len(forces)))
     for n in range(steps):
         conv.push(forces, position((n + 0.5) * kernel.dt))

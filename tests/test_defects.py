@@ -1,0 +1,118 @@
+"""Hanging ties in the time domain: fixed sources on the periodic kernels (fmu_track.defects)
+against the exact Green's function of the track with the defects (the core's dynamic-
+stiffness model of the non-periodic track, an independent route: no Dyson equation, no
+fixed forces).  Loads and receivers sit on the kernels' grid, where the kernels hold the
+exact values, so what is measured is the fixed-source scheme itself."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fmu_track.convolution import Convolution, WithDefects
+from fmu_track.defects import baseline, build_defect_kernel, defect_supports
+from fmu_track.kernel import _samples, build_kernel
+from fmu_track.site import load_site
+from fmu_track.track import greens
+
+DT = 1e-3
+
+
+def with_hanging_ties(track, supports, **changes):
+    chain = dataclasses.replace(track.support, **changes)
+    return dataclasses.replace(track, overrides={m: chain for m in supports})
+
+
+@pytest.fixture(scope="module")
+def site_track():
+    return load_site("kingston-site1").track()
+
+
+def exact_kernel(track, dt, lags, receivers, sources):
+    """h(x_r, x_s, lag) of `track` for a force held over one step, lags 1 .. lags."""
+    n = 4096
+    omega = 2 * np.pi * np.fft.rfftfreq(4 * n, dt / 4)
+    g = np.moveaxis(greens(track, receivers, sources, omega), 0, -1)
+    return _samples(g, omega, dt, 4, n, 1.0)[..., 1:lags + 1]
+
+
+def run(conv, path, forces):
+    """Push force k at path[k], read the displacement at path[k + 1]."""
+    out = []
+    for k, f in enumerate(forces):
+        conv.push([f], [path[k]])
+        out.append(conv.response("displacement", [path[k + 1]])[0])
+    return np.array(out)
+
+
+def reference(h, cells, forces):
+    """The plain convolution sum of the exact kernel h[receiver cell, source cell, lag]."""
+    out = np.zeros(forces.size)
+    for n in range(forces.size):
+        k = np.arange(n + 1)
+        out[n] = np.sum(h[cells[n + 1], cells[k], n - k] * forces[k])
+    return out
+
+
+def scheme_error(site_track, dt, supports, changes, steps_per_cell):
+    """A wheel rolling one grid cell every `steps_per_cell` steps from 1.5 m before the
+    first defect to beyond the last, under a force with a static part and broadband
+    noise: the largest difference from the exact track relative to the defects' effect
+    (the largest difference between the exact track with and without them), and that
+    effect relative to the peak."""
+    track = with_hanging_ties(site_track, supports, **changes)
+    kernel = build_kernel(site_track, dt, phases=8, reach=8.0)
+    step = track.spacing / 8
+    steps = min(kernel.lags, int((supports[-1] * track.spacing + 3.0) / step) * steps_per_cell)
+    path = np.round((-1.5 + (np.arange(steps + 1) // steps_per_cell) * step) / step) * step
+    forces = 1e5 * (1 + 0.3 * np.random.default_rng(3).standard_normal(steps))
+    grid = np.unique(path)
+    index = np.searchsorted(grid, path)
+    conv = WithDefects(kernel, build_defect_kernel(track, kernel), defect_supports(track) * track.spacing, 1)
+    ours = run(conv, path, forces)
+    exact = reference(exact_kernel(track, dt, kernel.lags, grid, grid), index, forces)
+    periodic = reference(exact_kernel(baseline(track), dt, kernel.lags, grid, grid), index, forces)
+    # The periodic kernels alone are the exact periodic track on the grid.
+    assert np.abs(run(Convolution(kernel, 1), path, forces) - periodic).max() < 1e-4 * np.abs(periodic).max()
+    effect = np.abs(exact - periodic).max()
+    return np.abs(ours - exact).max() / effect, effect / np.abs(exact).max()
+
+
+@pytest.mark.parametrize("supports", [[0], [0, 1, 2]])  # three in a row: the defects interact
+def test_a_load_over_hanging_ties_matches_the_exact_track(site_track, supports):
+    error, effect = scheme_error(site_track, DT, supports, {"ballast_stiffness": 7e3}, 1)
+    assert effect > 0.2  # the hanging ties matter
+    assert error < 0.01
+
+
+def test_a_stiff_pad_converges_on_the_exact_track_at_second_order(site_track):
+    """A stiffer pad reacts within the step (its dashpot on the rail's velocity), which the
+    fixed force held over the step follows at second order: 28, 13 and 2.7 % of the
+    pad's effect at 1e-3, 5e-4 and 2.5e-4 s (a fifth of that at the FMU's 1e-4 s)."""
+    changes = {"pad_stiffness": 4e8, "pad_damping": 9e4}
+    coarse, effect = scheme_error(site_track, 5e-4, [1], changes, 2)
+    fine, _ = scheme_error(site_track, 2.5e-4, [1], changes, 4)
+    assert effect > 0.03
+    assert fine < 0.35 * coarse
+    assert fine < 0.05
+
+
+def test_a_hanging_tie_deflects_more_under_a_static_load(site_track):
+    """Static check against the exact track: a load held on the hanging tie settles on the
+    exact static deflection there."""
+    track = with_hanging_ties(site_track, [0], ballast_stiffness=7e3)
+    kernel = build_kernel(site_track, DT, phases=8, reach=8.0)
+    defects = build_defect_kernel(track, kernel)
+    conv = WithDefects(kernel, defects, [0.0], 1)
+    for _ in range(2 * kernel.lags + 2):  # the fixed force settles first, then the rail under it
+        conv.push([1e5], [0.0])
+    exact = 1e5 * greens(track, [0.0], [0.0], [0.0])[0, 0, 0].real
+    periodic = 1e5 * greens(baseline(track), [0.0], [0.0], [0.0])[0, 0, 0].real
+    assert exact > 1.2 * periodic
+    assert abs(conv.response("displacement", [0.0])[0] / exact - 1) < 1e-6
+
+
+def test_defects_on_coupled_ground_are_refused():
+    track = load_site("kingston-site1-fem25d").track()
+    track = with_hanging_ties(track, [0], ballast_stiffness=7e3)
+    with pytest.raises(ValueError, match="couples the supports"):
+        build_defect_kernel(track, None)
