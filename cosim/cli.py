@@ -149,6 +149,8 @@ def _sensors(args):
 
 
 def cmd_build_track(args) -> None:
+    from fmu_track.defects import baseline, defect_supports
+
     from .fmu_build import build_track_fmu
 
     site = load_site(args.site)
@@ -175,11 +177,16 @@ def cmd_build_track(args) -> None:
     lines = [f"{b.path}: track FMU {b.model_identifier}, kernel memory {k.memory:.3f} s "
              f"({k.lags} steps), reach {k.offsets[0]:.1f} to {k.offsets[-1]:.1f} m, energy beyond the cuts "
              f"{k.tail_fraction:.1e}, kernels ready in {b.seconds_kernel:.1f} s"]
+    defects = defect_supports(site.track()).tolist()
+    payload["defect_supports"] = defects
+    if defects:
+        lines.append(f"  overridden supports {defects} enter as fixed sources on the kernels of the periodic track"
+                     + (" (which --check checks)" if checks else ""))
     if checks:
         from .studies import kernel_check, kmh_to_ms
 
         payload["kernel_check"] = []
-        track = site.track()
+        track = baseline(site.track())
         for kmh in checks:
             c = kernel_check(track, k, kmh_to_ms(kmh))
             payload["kernel_check"].append({

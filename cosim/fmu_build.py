@@ -18,6 +18,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from fmu_track import convolution, fmu_slave
+from fmu_track.defects import baseline, build_defect_kernel, defect_supports
 from fmu_track.fmu_interface import Sensors, track_variables
 from fmu_track.kernel import DEFAULT_REACH, Kernel, build_kernel
 from fmu_track.site import Site
@@ -50,8 +51,9 @@ def track_kernel(site: Site, step: float, supports: bool, cache: Path = CACHE,
                  reach: float = DEFAULT_REACH) -> tuple[Kernel, bool]:
     """The site's kernels for the step, out to `reach` m each side, from the cache under
     build/cache when it holds them for exactly these inputs (the key hashes the whole
-    track and every setting)."""
-    track = site.track()
+    track and every setting).  A site with defects gets the kernels of its periodic
+    baseline (the defects enter as fixed sources, :func:`defect_kernel`)."""
+    track = baseline(site.track())
     # v2: kernels carry ground that couples the supports, and judge the tail after the load.
     key = _digest("kernel-v3", track, step, supports, *(() if reach == DEFAULT_REACH else (reach,)))
     path = Path(cache) / f"kernel-{key}.npz"
@@ -65,9 +67,29 @@ def track_kernel(site: Site, step: float, supports: bool, cache: Path = CACHE,
     return kernel, False
 
 
+def defect_kernel(site: Site, kernel: Kernel, sensors: Sensors) -> Kernel | None:
+    """The fixed-force kernels of the site's defects (None without any) for its periodic
+    kernel; a sleeper sensor on a defect is refused (its tables are the baseline's)."""
+    track = site.track()
+    supports = defect_supports(track)
+    if supports.size == 0:
+        return None
+    on_defects = sorted(set(sensors.sleepers) & set(supports.tolist()))
+    if on_defects:
+        raise ValueError(f"sleeper sensors {on_defects} sit on supports the site overrides: the track FMU gives "
+                         "sleeper outputs at baseline supports only (the rail above a defect is a rail point)")
+    return build_defect_kernel(track, kernel)
+
+
 def _save(kernel: Kernel, path: Path) -> None:
     with open(path, "wb") as f:
         kernel.save(f)
+
+
+def _saved(kernel: Kernel) -> bytes:
+    buffer = io.BytesIO()
+    kernel.save(buffer)
+    return buffer.getvalue()
 
 
 def _finish_model_description(xml: bytes, variables: list[dict]) -> bytes:
@@ -161,6 +183,7 @@ def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sens
         raise ValueError(f"track_start = {track_start!r} m must lie before track_end = {track_end!r} m")
     start = time.perf_counter()
     kernel, _ = track_kernel(site, step, supports=bool(sensors.sleepers), reach=reach)
+    defects = defect_kernel(site, kernel, sensors)
     seconds = time.perf_counter() - start
     variables = track_variables(wheels, sensors, kernel.instantaneous_compliance, step, track_start, track_end,
                                 kernel.compliance_at_lag(2))
@@ -168,18 +191,21 @@ def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sens
                                   *(() if reach == DEFAULT_REACH else (reach,)))
     config = {
         "description": f"Track and subgrade of {site.name}: {site.description}. One rail, {wheels} wheels, "
-                       f"kernels for a {step:g} s step (memory {kernel.memory:.3f} s).",
+                       f"kernels for a {step:g} s step (memory {kernel.memory:.3f} s)."
+                       + ("" if defects is None else f" Overridden supports {defect_supports(site.track()).tolist()} "
+                          "enter as fixed sources."),
         "wheels": wheels, "rail_points": list(sensors.rail_points), "sleepers": list(sensors.sleepers),
         "track_start": track_start, "track_end": track_end, "variables": variables,
         "multirate": convolution.multirate_plan(kernel),
+        "defects": [] if defects is None else (defect_supports(site.track()) * kernel.spacing).tolist(),
     }
-    buffer = io.BytesIO()
-    kernel.save(buffer)
     files = {
         f"{model_id}_config.json": json.dumps(config, indent=1).encode(),
-        f"{model_id}_kernel.npz": buffer.getvalue(),
+        f"{model_id}_kernel.npz": _saved(kernel),
         f"{model_id}_convolution.py": Path(convolution.__file__).read_bytes(),
     }
+    if defects is not None:
+        files[f"{model_id}_defects.npz"] = _saved(defects)
     path = package_fmu(Path(fmu_slave.__file__), "TrackFmu", model_id, files, variables, out)
     return TrackBuild(path, model_id, kernel, seconds)
 

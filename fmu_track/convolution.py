@@ -328,6 +328,11 @@ class WithDefects:
     def response(self, name: str, receivers, ahead: int = 0) -> np.ndarray:
         return self.responses(receivers, [(name, ahead)])[0]
 
+    def one_step_compliance(self, receivers, sources) -> np.ndarray:
+        """As Convolution.one_step_compliance: the defects' reaction within the step is
+        left out (see the class)."""
+        return self.main.one_step_compliance(receivers, sources)
+
     def _next_fixed(self, receivers) -> np.ndarray:
         """What the next step's fixed forces, as the forces so far make them, add at the
         end of that step."""

@@ -128,7 +128,13 @@ class TrackFmu(Fmi2Slave):
         self.failed = False
         self._running = False  # initialisation has ended
         # The multirate levels were worked out when the FMU was built (seconds for a soil kernel).
-        self.conv = self.engine.Convolution(self.kernel, self.n, plan=config.get("multirate"))
+        self.defects = config.get("defects", [])
+        if self.defects:
+            # Overridden supports are fixed sources on the periodic kernels.
+            self.conv = self.engine.WithDefects(self.kernel, _Kernel(resources / f"{name}_defects.npz"), self.defects,
+                                                self.n, plan=config.get("multirate"))
+        else:
+            self.conv = self.engine.Convolution(self.kernel, self.n, plan=config.get("multirate"))
         self.engine.warm_up(self.n)  # compile now, not in the master's first steps
         self.kernel.tables.clear()  # the convolution holds its own (padded) copy: soil kernels are large
         self._stale = set()
@@ -255,6 +261,9 @@ class TrackFmu(Fmi2Slave):
         if delay not in (0.0, 1.0):
             return (f"input_delay = {delay!r}: must be 0 (Gauss-Seidel master, the vehicle first) "
                     "or 1 (Jacobi master: every force arrives one step late)")
+        if delay and self.defects:
+            return ("input_delay = 1: this track has defects (overridden supports), which it models under a "
+                    "Gauss-Seidel master only (input_delay = 0, the vehicle first)")
         self.delay = int(delay)
         self.conv.clear()
         dt = self.kernel.dt
@@ -274,7 +283,7 @@ class TrackFmu(Fmi2Slave):
         master); it leaves to the long way a step faster than the multirate sum is set up
         for, until that has been warned of."""
         self._advance = None
-        if self.conv.compiled and not self.delay and not self.failed:
+        if self.conv.compiled and not self.delay and not self.failed and not self.defects:
             w = self.wheel
             self._advance = self.conv.advancer(w["force"], w["position"], w["rail_displacement"],
                                                w["rail_free_displacement"], *self._bounds, self._top_speed())

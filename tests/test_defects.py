@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from defect_sites import hanging_tie_site
 
 from fmu_track.convolution import Convolution, WithDefects
 from fmu_track.defects import baseline, build_defect_kernel, defect_supports
@@ -116,3 +117,89 @@ def test_defects_on_coupled_ground_are_refused():
     track = with_hanging_ties(track, [0], ballast_stiffness=7e3)
     with pytest.raises(ValueError, match="couples the supports"):
         build_defect_kernel(track, None)
+
+
+@pytest.fixture(scope="module")
+def hanging_tie_fmu(tmp_path_factory):
+    from cosim.fmu_build import build_track_fmu
+    from fmu_track.fmu_interface import Sensors
+
+    folder = tmp_path_factory.mktemp("defect_fmu")
+    site = hanging_tie_site(folder, 3)
+    build = build_track_fmu(site, 1, folder / "tie.fmu", DT, Sensors((3 * 0.61,), (10,)))
+    return site, build
+
+
+def test_the_track_fmu_carries_a_hanging_tie(hanging_tie_fmu, capfd):
+    """The FMU steps the engine's fixed sources (held to the exact track above), and they
+    change its deflection; a Jacobi master is refused with a message."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.validation import validate_fmu
+
+    site, build = hanging_tie_fmu
+    assert validate_fmu(str(build.path)) == []
+    md = read_model_description(str(build.path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    folder = extract(str(build.path))
+
+    def instance(name, delay=0.0):
+        f = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName=name)
+        f.instantiate(loggingOn=True)
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.setReal([vr["input_delay"]], [delay])
+        f.exitInitializationMode()
+        return f
+
+    track = site.track()
+    conv = WithDefects(build.kernel, build_defect_kernel(track, build.kernel), [3 * track.spacing], 1)
+    periodic = Convolution(build.kernel, 1)
+    f = instance("tie")
+    ours, plain, lib = [], [], []
+    for n in range(400):
+        x = 20.0 * n * DT
+        f.setReal([vr["wheel[1].force"], vr["wheel[1].position"]], [1e5, x])
+        f.doStep(n * DT, DT)
+        ours.append(f.getReal([vr["wheel[1].rail_displacement"], vr["rail[1].displacement"]]))
+        conv.push([1e5], [x])
+        periodic.push([1e5], [x])
+        lib.append([conv.response("displacement", [x])[0], conv.response("displacement", [3 * track.spacing])[0]])
+        plain.append(periodic.response("displacement", [x])[0])
+    ours, lib = np.array(ours), np.array(lib)
+    assert np.allclose(ours, lib, rtol=1e-10, atol=1e-15)
+    assert ours[:, 0].max() > 1.1 * max(plain)  # the wheel over the tie sinks further
+    f.terminate()
+    f.freeInstance()
+    capfd.readouterr()
+    f = instance("jacobi", delay=1.0)
+    with pytest.raises(Exception, match="discard"):
+        f.doStep(0.0, DT)
+    assert "Gauss-Seidel master only" in capfd.readouterr().out
+    f.terminate()
+    f.freeInstance()
+
+
+def test_a_sleeper_sensor_on_a_defect_is_refused(hanging_tie_fmu, tmp_path):
+    from cosim.fmu_build import build_track_fmu
+    from fmu_track.fmu_interface import Sensors
+
+    site, _ = hanging_tie_fmu
+    with pytest.raises(ValueError, match=r"sleeper sensors \[3\] sit on supports the site overrides"):
+        build_track_fmu(site, 1, tmp_path / "x.fmu", DT, Sensors((), (3,)))
+    assert not (tmp_path / "x.fmu").exists()
+
+
+def test_build_track_takes_a_site_with_a_hanging_tie(hanging_tie_fmu, capsys, tmp_path):
+    import json
+
+    from cosim.cli import main
+
+    site, _ = hanging_tie_fmu
+    code = main(["build-track", site.source, "--wheels", "2", "--step", str(DT), "--out", str(tmp_path / "t.fmu"),
+                 "--check", "100", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and (tmp_path / "t.fmu").exists()
+    assert out["defect_supports"] == [3]
+    assert abs(out["kernel_check"][0]["peak_difference_percent"]) < 1  # the periodic kernels under the fixed sources
