@@ -1,6 +1,6 @@
 """Co-simulation speed: the two Python FMUs under the fmpy master, and where the time goes.
 
-    python benchmarks/bench_cosim.py [--runs 5] [--acela-duration 0.05] [--skip-coupled]
+    python benchmarks/bench_cosim.py [--runs 5] [--acela-duration 0.05] [--skip-coupled] [--items 1,6]
 
 1. One 10-DOF vehicle (4 wheels) on Kingston site 1 at 193 km/h, 1e-4 s step, 2 s:
    wall time and real-time factor (wall over simulated time).
@@ -12,6 +12,9 @@
    build/cache.
 5. The same at the coupled level, the site's default, for --coupled-duration s; its kernels
    take tens of minutes to build the first time (--skip-coupled leaves it out).
+6. Run 1 over three hanging ties (supports 100 to 102, ballast gone), which the track FMU
+   carries as fixed sources on the periodic kernels.
+`--items` picks some of 1, 2, 4, 5, 6 (3 comes with 1).
 Figures go to docs/benchmarks.md by hand, with the machine and the date.
 """
 import argparse
@@ -81,7 +84,9 @@ def main():
     p.add_argument("--coupled-duration", type=float, default=0.2)
     p.add_argument("--skip-coupled", action="store_true",
                    help="leave out item 5, whose kernels take some 40 minutes to build when not cached")
+    p.add_argument("--items", default="1,2,4,5,6")
     args = p.parse_args()
+    items = {int(i) for i in args.items.split(",")}
     site = load_site("kingston-site1")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -90,59 +95,92 @@ def main():
         power = build_vehicle_fmu(load_vehicle("acela-power-car"), tmp / "power.fmu")
         print(f"build: track FMU (4 wheels, kernels {track4.kernel.lags} lags x {track4.kernel.offsets.size} "
               f"offsets x {track4.kernel.phases.size} phases) and vehicle FMU in {time.perf_counter() - start:.1f} s")
-        text = vehicle_on_track("bench4", track4.path, power, tmp / "out4", SPEED, 20.0, args.duration)
-        scenario = load_scenario(write_scenario(tmp / "bench4.toml", text))
-        profile = cProfile.Profile()
-        profile.enable()
-        result = run(scenario, show_progress=False)
-        profile.disable()
-        s = result.summary()
-        print(f"1. one vehicle, 4 wheels, {s['steps']} steps of 1e-4 s: wall {s['wall_s']:.1f} s, "
-              f"real-time factor {s['real_time_factor']:.2f} (profiled run)")
-        # The machine is a shared virtual one whose speed wanders from run to run: five
-        # unprofiled runs show the spread, and the best is what the code can do.
-        factors = []
-        for _ in range(args.runs):
-            s = run(scenario, show_progress=False).summary()
-            factors.append(s["real_time_factor"])
-            print(f"   unprofiled: wall {s['wall_s']:.1f} s, real-time factor {s['real_time_factor']:.2f}, "
-                  f"{1e6 * s['wall_s'] / s['steps']:.0f} us per step")
-        print(f"   best {min(factors):.2f}, median {np.median(factors):.2f} times real time")
-        out = io.StringIO()
-        pstats.Stats(profile, stream=out).sort_stats("tottime").print_stats(12)
-        print("3. profile of run 1, top functions by own time:")
-        print("\n".join([line for line in out.getvalue().splitlines() if line.strip()][:30]))
+        if 1 in items:
+            bench_one(track4, power, tmp, args)
+        if 6 in items:
+            bench_ties(power, tmp, args)
+        if 2 in items:
+            bench_acela(site, power, tmp, args)
+        if 4 in items:
+            bench_soil(power, tmp, args)
+        if 5 in items and not args.skip_coupled:
+            bench_coupled(power, tmp, args)
 
-        track32 = build_track_fmu(site, 32, tmp / "track32.fmu")
-        coach = build_vehicle_fmu(load_vehicle("acela-coach"), tmp / "coach.fmu")
-        text = acela_scenario(tmp, track32.path, power, coach, args.acela_duration)
-        scenario = load_scenario(write_scenario(tmp / "acela.toml", text))
-        result = run(scenario, show_progress=False)
-        s = result.summary()
-        print(f"2. Acela set, 8 vehicle FMUs, 32 wheels on one track FMU, {s['steps']} steps: wall "
-              f"{s['wall_s']:.1f} s, {1e3 * s['wall_s'] / s['steps']:.1f} ms per step, real-time factor "
-              f"{s['real_time_factor']:.1f}")
 
-        start = time.perf_counter()
-        soil = build_track_fmu(local_level(load_site("kingston-site1-fem25d")), 4, tmp / "soil4.fmu")
-        print(f"4. soft ground: track FMU of kingston-site1-fem25d at the local level (kernels {soil.kernel.lags} "
-              f"lags x {soil.kernel.offsets.size} offsets) in {time.perf_counter() - start:.1f} s")
-        text = vehicle_on_track("soil4", soil.path, power, tmp / "soil", SPEED, 20.0, args.soil_duration)
-        result = run(load_scenario(write_scenario(tmp / "soil4.toml", text)), show_progress=False)
-        s = result.summary()
-        print(f"   {s['steps']} steps: wall {s['wall_s']:.1f} s, {1e6 * s['wall_s'] / s['steps']:.0f} us per step, "
-              f"real-time factor {s['real_time_factor']:.2f}")
+def bench_one(track4, power, tmp, args):
+    text = vehicle_on_track("bench4", track4.path, power, tmp / "out4", SPEED, 20.0, args.duration)
+    scenario = load_scenario(write_scenario(tmp / "bench4.toml", text))
+    profile = cProfile.Profile()
+    profile.enable()
+    result = run(scenario, show_progress=False)
+    profile.disable()
+    s = result.summary()
+    print(f"1. one vehicle, 4 wheels, {s['steps']} steps of 1e-4 s: wall {s['wall_s']:.1f} s, "
+          f"real-time factor {s['real_time_factor']:.2f} (profiled run)")
+    # The machine is a shared virtual one whose speed wanders from run to run: five
+    # unprofiled runs show the spread, and the best is what the code can do.
+    factors = []
+    for _ in range(args.runs):
+        s = run(scenario, show_progress=False).summary()
+        factors.append(s["real_time_factor"])
+        print(f"   unprofiled: wall {s['wall_s']:.1f} s, real-time factor {s['real_time_factor']:.2f}, "
+              f"{1e6 * s['wall_s'] / s['steps']:.0f} us per step")
+    print(f"   best {min(factors):.2f}, median {np.median(factors):.2f} times real time")
+    out = io.StringIO()
+    pstats.Stats(profile, stream=out).sort_stats("tottime").print_stats(12)
+    print("3. profile of run 1, top functions by own time:")
+    print("\n".join([line for line in out.getvalue().splitlines() if line.strip()][:30]))
 
-        if args.skip_coupled:
-            return
-        start = time.perf_counter()
-        coupled = build_track_fmu(load_site("kingston-site1-fem25d"), 4, tmp / "coupled4.fmu")
-        print(f"5. the same site at the coupled level (kernels {coupled.kernel.lags} lags x "
-              f"{coupled.kernel.offsets.size} offsets) in {time.perf_counter() - start:.1f} s")
-        text = vehicle_on_track("coupled4", coupled.path, power, tmp / "coupled", SPEED, 20.0, args.coupled_duration)
-        s = run(load_scenario(write_scenario(tmp / "coupled4.toml", text)), show_progress=False).summary()
-        print(f"   {s['steps']} steps: wall {s['wall_s']:.1f} s, real-time factor {s['real_time_factor']:.2f}, "
-              f"peak rail deflection {s['peak_rail_deflection_mm']:.2f} mm")
+
+def bench_ties(power, tmp, args):
+    from importlib import resources
+
+    text = (resources.files("fmu_track.sites") / "kingston-site1.toml").read_text()
+    (tmp / "ties.toml").write_text(text.replace("[subgrade]", "[[override]]\nfirst = 100\nlast = 102\n"
+                                                "[override.ballast]\nstiffness = 7e3\n\n[subgrade]", 1))
+    start = time.perf_counter()
+    ties = build_track_fmu(load_site(str(tmp / "ties.toml")), 4, tmp / "ties4.fmu")
+    print(f"6. three hanging ties (supports 100 to 102): track FMU in {time.perf_counter() - start:.1f} s")
+    text = vehicle_on_track("ties4", ties.path, power, tmp / "ties", SPEED, 20.0, args.duration)
+    scenario = load_scenario(write_scenario(tmp / "ties4.toml", text))
+    for _ in range(max(1, args.runs // 2)):
+        s = run(scenario, show_progress=False).summary()
+        print(f"   wall {s['wall_s']:.1f} s, real-time factor {s['real_time_factor']:.2f}, "
+              f"{1e6 * s['wall_s'] / s['steps']:.0f} us per step, peak rail deflection "
+              f"{s['peak_rail_deflection_mm']:.2f} mm")
+
+
+def bench_acela(site, power, tmp, args):
+    track32 = build_track_fmu(site, 32, tmp / "track32.fmu")
+    coach = build_vehicle_fmu(load_vehicle("acela-coach"), tmp / "coach.fmu")
+    text = acela_scenario(tmp, track32.path, power, coach, args.acela_duration)
+    scenario = load_scenario(write_scenario(tmp / "acela.toml", text))
+    s = run(scenario, show_progress=False).summary()
+    print(f"2. Acela set, 8 vehicle FMUs, 32 wheels on one track FMU, {s['steps']} steps: wall "
+          f"{s['wall_s']:.1f} s, {1e3 * s['wall_s'] / s['steps']:.1f} ms per step, real-time factor "
+          f"{s['real_time_factor']:.1f}")
+
+
+def bench_soil(power, tmp, args):
+    start = time.perf_counter()
+    soil = build_track_fmu(local_level(load_site("kingston-site1-fem25d")), 4, tmp / "soil4.fmu")
+    print(f"4. soft ground: track FMU of kingston-site1-fem25d at the local level (kernels {soil.kernel.lags} "
+          f"lags x {soil.kernel.offsets.size} offsets) in {time.perf_counter() - start:.1f} s")
+    text = vehicle_on_track("soil4", soil.path, power, tmp / "soil", SPEED, 20.0, args.soil_duration)
+    s = run(load_scenario(write_scenario(tmp / "soil4.toml", text)), show_progress=False).summary()
+    print(f"   {s['steps']} steps: wall {s['wall_s']:.1f} s, {1e6 * s['wall_s'] / s['steps']:.0f} us per step, "
+          f"real-time factor {s['real_time_factor']:.2f}")
+
+
+def bench_coupled(power, tmp, args):
+    start = time.perf_counter()
+    coupled = build_track_fmu(load_site("kingston-site1-fem25d"), 4, tmp / "coupled4.fmu")
+    print(f"5. the same site at the coupled level (kernels {coupled.kernel.lags} lags x "
+          f"{coupled.kernel.offsets.size} offsets) in {time.perf_counter() - start:.1f} s")
+    text = vehicle_on_track("coupled4", coupled.path, power, tmp / "coupled", SPEED, 20.0, args.coupled_duration)
+    s = run(load_scenario(write_scenario(tmp / "coupled4.toml", text)), show_progress=False).summary()
+    print(f"   {s['steps']} steps: wall {s['wall_s']:.1f} s, real-time factor {s['real_time_factor']:.2f}, "
+          f"peak rail deflection {s['peak_rail_deflection_mm']:.2f} mm")
 
 
 if __name__ == "__main__":

@@ -63,7 +63,7 @@ def track_kernel(site: Site, step: float, supports: bool, cache: Path = CACHE,
         except Exception:  # a damaged cache is rebuilt, never trusted
             path.unlink(missing_ok=True)
     kernel = build_kernel(track, step, supports=supports, reach=reach)
-    write_atomically(path, lambda tmp: _save(kernel, tmp))
+    write_atomically(path, lambda tmp: Path(tmp).write_bytes(_saved(kernel)))
     return kernel, False
 
 
@@ -79,11 +79,6 @@ def defect_kernel(site: Site, kernel: Kernel, sensors: Sensors) -> Kernel | None
         raise ValueError(f"sleeper sensors {on_defects} sit on supports the site overrides: the track FMU gives "
                          "sleeper outputs at baseline supports only (the rail above a defect is a rail point)")
     return build_defect_kernel(track, kernel)
-
-
-def _save(kernel: Kernel, path: Path) -> None:
-    with open(path, "wb") as f:
-        kernel.save(f)
 
 
 def _saved(kernel: Kernel) -> bytes:

@@ -271,7 +271,9 @@ class TrackFmu(Fmi2Slave):
             # The static loads have been moving at preload_speed for the whole memory: the
             # track starts in their steady state instead of ringing from a sudden load.
             # Under a Jacobi master the first step brings the force of the step before t = 0.
-            for m in range(self.conv.lags, 0, -1):
+            # With defects their fixed forces settle first, over a memory of their own.
+            history = 2 * self.conv.lags if self.defects else self.conv.lags
+            for m in range(history, 0, -1):
                 self.conv.push(force, position - speed * (m - 0.5 + self.delay) * dt)
         self._past = [position - 2 * speed * dt, position - speed * dt]
         self._outputs(position, start=True)

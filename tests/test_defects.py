@@ -181,6 +181,41 @@ def test_the_track_fmu_carries_a_hanging_tie(hanging_tie_fmu, capfd):
     f.freeInstance()
 
 
+def test_a_preloaded_wheel_on_a_hanging_tie_starts_settled(hanging_tie_fmu):
+    """The static load has moved at preload_speed for long enough that the fixed force has
+    settled too: the wheel carries on as it arrived."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    site, build = hanging_tie_fmu
+    md = read_model_description(str(build.path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(build.path)),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="preloaded")
+    f.instantiate()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    x0, v = 3 * 0.61 - 0.2, 20.0
+    f.setReal([vr["wheel[1].preload_force"], vr["preload_speed"], vr["wheel[1].position"], vr["wheel[1].force"]],
+              [1e5, v, x0, 1e5])
+    f.exitInitializationMode()
+    u = [f.getReal([vr["wheel[1].rail_displacement"]])[0]]
+    for n in range(20):
+        f.setReal([vr["wheel[1].force"], vr["wheel[1].position"]], [1e5, x0 + v * (n + 0.5) * DT])
+        f.doStep(n * DT, DT)
+        u.append(f.getReal([vr["wheel[1].rail_displacement"]])[0])
+    f.terminate()
+    f.freeInstance()
+    track = site.track()
+    conv = WithDefects(build.kernel, build_defect_kernel(track, build.kernel), [3 * track.spacing], 1)
+    ref = []
+    for n in range(-2 * build.kernel.lags, 20):
+        at = x0 + v * (n + 0.5) * DT
+        conv.push([1e5], [at])
+        ref.append(conv.response("displacement", [x0 if n == -1 else at])[0])  # the FMU's outputs: where set
+    assert np.allclose(u, ref[-21:], rtol=1e-12)
+
+
 def test_a_sleeper_sensor_on_a_defect_is_refused(hanging_tie_fmu, tmp_path):
     from cosim.fmu_build import build_track_fmu
     from fmu_track.fmu_interface import Sensors
