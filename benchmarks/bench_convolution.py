@@ -1,6 +1,6 @@
 """The track's convolution step alone: the plain sum against the multirate tail.
 
-    python benchmarks/bench_convolution.py [--soil] [--kernel build/cache/kernel-....npz]
+    python benchmarks/bench_convolution.py [--soil] [--ties] [--kernel build/cache/kernel-....npz]
 
 For the kernels of kingston-site1 at 1e-4 s (and with --soil those of kingston-site1-fem25d
 at the local level, read from build/cache or built, some 200 s; with --kernel any saved
@@ -8,7 +8,8 @@ kernel file, such as a coupled-level one from the cache): the multirate levels, 
 time of one Convolution.advance (4 wheels moving on at 50 m/s, best of 3 x 2000 steps)
 with and without the tail, and the largest difference of the two over a run of wheels
 accelerating under forces with 60 and 180 Hz parts and 5 % white noise, relative to the
-largest displacement.
+largest displacement.  With --ties, one advance of the same wheels on kingston-site1 with
+three hanging ties under them (supports 82 to 84, their fixed sources: WithDefects).
 Figures go to docs/benchmarks.md by hand, with the machine and the date.
 """
 import argparse
@@ -22,7 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench_cosim import local_level  # noqa: E402
 from cosim.fmu_build import track_kernel  # noqa: E402
-from fmu_track.convolution import Convolution  # noqa: E402
+from fmu_track.convolution import Convolution, WithDefects  # noqa: E402
+from fmu_track.defects import build_defect_kernel  # noqa: E402
 from fmu_track.kernel import Kernel  # noqa: E402
 from fmu_track.site import load_site  # noqa: E402
 
@@ -59,12 +61,34 @@ def report(name, kernel):
           f"largest difference {error:.1e} of the largest displacement")
 
 
+def report_ties(kernel):
+    import dataclasses
+
+    site = load_site("kingston-site1").track()
+    tie = dataclasses.replace(site.support, ballast_stiffness=7e3)
+    track = dataclasses.replace(site, overrides={m: tie for m in (82, 83, 84)})
+    defects = build_defect_kernel(track, kernel)
+    force, u, free = np.full(4, 1e5), np.zeros(4), np.zeros(4)
+    for label, make in (("periodic", lambda: Convolution(kernel, 4)),
+                        ("three hanging ties", lambda: WithDefects(kernel, defects, np.array([82, 83, 84]) * 0.61, 4))):
+        conv = make()
+        _, x = run(conv, kernel, kernel.lags, np.random.default_rng(1))
+        steps = iter(x[None, :] + 50 * kernel.dt * np.arange(1, 3 * 2000 + 1)[:, None])
+        best = 1e6 * min(timeit.repeat(lambda c=conv, s=steps: c.advance(force, next(s), u, free),
+                                       number=2000, repeat=3)) / 2000
+        print(f"   {label}: advance {best:.1f} us")
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--soil", action="store_true")
+    p.add_argument("--ties", action="store_true")
     p.add_argument("--kernel", type=Path)
     args = p.parse_args()
-    report("kingston-site1, 1e-4 s", track_kernel(load_site("kingston-site1"), 1e-4, False)[0])
+    kingston = track_kernel(load_site("kingston-site1"), 1e-4, False)[0]
+    report("kingston-site1, 1e-4 s", kingston)
+    if args.ties:
+        report_ties(kingston)
     if args.soil:
         site = local_level(load_site("kingston-site1-fem25d"))
         report("kingston-site1-fem25d local level, 1e-4 s", track_kernel(site, 1e-4, False)[0])

@@ -286,9 +286,9 @@ class WithDefects:
         self.main = Convolution(kernel, n_wheels + self.positions.size, compiled, plan=plan)
         self.fixed = Convolution(defects, n_wheels, self.main.compiled, multirate=False)
         self.lags, self.levels, self.compiled = self.main.lags, self.main.levels, self.main.compiled
-        names = [f"defect_{k}" for k in range(self.positions.size)]
-        self._now = [(name, 0) for name in names]
-        self._next = [(name, 1) for name in names]
+        # Each defect's table is read at its own receiver only: one sum per defect.
+        self._now = [([x], [(f"defect_{k}", 0)]) for k, x in enumerate(self.positions)]
+        self._next = [([x], [(f"defect_{k}", 1)]) for k, x in enumerate(self.positions)]
         self._u = np.zeros(n_wheels + self.positions.size)
         self._ahead = np.zeros_like(self._u)
 
@@ -304,13 +304,12 @@ class WithDefects:
         """Record the wheels' forces; all forces and positions of the coming step."""
         f, x = np.asarray(forces, float), np.asarray(positions, float)
         self.fixed.push(f, x)
-        at_defects = np.diagonal(np.array(self.fixed.responses(self.positions, self._now)))
-        return np.concatenate([f, at_defects]), np.concatenate([x, self.positions])
+        return np.concatenate([f, self.fixed_forces()]), np.concatenate([x, self.positions])
 
     def fixed_forces(self, ahead: int = 0) -> np.ndarray:
         """The forces (N, downward, on the rail) at the defects over the newest step, or the
         next one (`ahead` = 1) from the wheel forces so far."""
-        return np.diagonal(np.array(self.fixed.responses(self.positions, self._next if ahead else self._now)))
+        return np.array([self.fixed.responses(*call)[0][0] for call in (self._next if ahead else self._now)])
 
     def push(self, forces, positions) -> None:
         self.main.push(*self._forces(forces, positions))
