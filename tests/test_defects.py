@@ -130,9 +130,9 @@ def hanging_tie_fmu(tmp_path_factory):
     return site, build
 
 
-def test_the_track_fmu_carries_a_hanging_tie(hanging_tie_fmu, capfd):
+def test_the_track_fmu_carries_a_hanging_tie(hanging_tie_fmu, tmp_path):
     """The FMU steps the engine's fixed sources (held to the exact track above), and they
-    change its deflection; a Jacobi master is refused with a message."""
+    change its deflection."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
     from fmpy.validation import validate_fmu
@@ -141,22 +141,15 @@ def test_the_track_fmu_carries_a_hanging_tie(hanging_tie_fmu, capfd):
     assert validate_fmu(str(build.path)) == []
     md = read_model_description(str(build.path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    folder = extract(str(build.path))
-
-    def instance(name, delay=0.0):
-        f = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName=name)
-        f.instantiate(loggingOn=True)
-        f.setupExperiment(startTime=0.0)
-        f.enterInitializationMode()
-        f.setReal([vr["input_delay"]], [delay])
-        f.exitInitializationMode()
-        return f
-
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(build.path), str(tmp_path / "tie")),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="tie")
+    f.instantiate()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
     track = site.track()
     conv = WithDefects(build.kernel, build_defect_kernel(track, build.kernel), [3 * track.spacing], 1)
     periodic = Convolution(build.kernel, 1)
-    f = instance("tie")
     ours, plain, lib = [], [], []
     for n in range(400):
         x = 20.0 * n * DT
@@ -172,16 +165,26 @@ def test_the_track_fmu_carries_a_hanging_tie(hanging_tie_fmu, capfd):
     assert ours[:, 0].max() > 1.1 * max(plain)  # the wheel over the tie sinks further
     f.terminate()
     f.freeInstance()
-    capfd.readouterr()
-    f = instance("jacobi", delay=1.0)
-    with pytest.raises(Exception, match="discard"):
-        f.doStep(0.0, DT)
-    assert "Gauss-Seidel master only" in capfd.readouterr().out
-    f.terminate()
-    f.freeInstance()
 
 
-def test_a_preloaded_wheel_on_a_hanging_tie_starts_settled(hanging_tie_fmu):
+def test_a_jacobi_master_is_refused_with_a_message(hanging_tie_fmu, tmp_path):
+    """Through the master, which tells what each FMU logged (fmpy keeps one logger callback
+    for the whole process)."""
+    from cosim.coupling import vehicle_on_track, write_scenario
+    from cosim.fmu_build import build_track_fmu, build_vehicle_fmu
+    from cosim.master import RunError, run
+    from cosim.scenario import load_scenario
+    from vehicle_models.vehicle import load_vehicle
+
+    site, _ = hanging_tie_fmu
+    track = build_track_fmu(site, 4, tmp_path / "track.fmu", DT)
+    vehicle = build_vehicle_fmu(load_vehicle("acela-power-car"), tmp_path / "vehicle.fmu")
+    text = vehicle_on_track("jacobi", track.path, vehicle, tmp_path / "out", 20.0, 10.0, 20 * DT, DT, "jacobi")
+    with pytest.raises(RunError, match=r"FMU 'track' failed .*input_delay = 1: .*Gauss-Seidel master only"):
+        run(load_scenario(write_scenario(tmp_path / "jacobi.toml", text)), show_progress=False)
+
+
+def test_a_preloaded_wheel_on_a_hanging_tie_starts_settled(hanging_tie_fmu, tmp_path):
     """The static load has moved at preload_speed for long enough that the fixed force has
     settled too: the wheel carries on as it arrived."""
     from fmpy import extract, read_model_description
@@ -190,7 +193,7 @@ def test_a_preloaded_wheel_on_a_hanging_tie_starts_settled(hanging_tie_fmu):
     site, build = hanging_tie_fmu
     md = read_model_description(str(build.path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(build.path)),
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(build.path), str(tmp_path / "preloaded")),
                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName="preloaded")
     f.instantiate()
     f.setupExperiment(startTime=0.0)
