@@ -69,16 +69,11 @@ def track_kernel(site: Site, step: float, supports: bool, cache: Path = CACHE,
 
 def defect_kernel(site: Site, kernel: Kernel, sensors: Sensors) -> Kernel | None:
     """The fixed-force kernels of the site's defects (None without any) for its periodic
-    kernel; a sleeper sensor on a defect is refused (its tables are the baseline's)."""
+    kernel, with their own sleepers' tables when the FMU has sleeper sensors."""
     track = site.track()
-    supports = defect_supports(track)
-    if supports.size == 0:
+    if defect_supports(track).size == 0:
         return None
-    on_defects = sorted(set(sensors.sleepers) & set(supports.tolist()))
-    if on_defects:
-        raise ValueError(f"sleeper sensors {on_defects} sit on supports the site overrides: the track FMU gives "
-                         "sleeper outputs at baseline supports only (the rail above a defect is a rail point)")
-    return build_defect_kernel(track, kernel)
+    return build_defect_kernel(track, kernel, supports=bool(sensors.sleepers))
 
 
 def _saved(kernel: Kernel) -> bytes:

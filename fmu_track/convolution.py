@@ -32,6 +32,8 @@ except ImportError:  # the FMU still runs, on the numpy sum
 # Wheel positions (m) this close to where the free response was computed count as the
 # same: a nanometre moves the kernel interpolation by about 1e-8 of a table cell.
 SAME_POSITION = 1e-9
+# The responses of a support to forces on the rail (the kernels' support tables).
+SUPPORT_TABLES = ("sleeper_displacement", "sleeper_acceleration", "subgrade_force")
 
 
 class Convolution:
@@ -291,6 +293,8 @@ class WithDefects:
         self._next = [([x], [(f"defect_{k}", 1)]) for k, x in enumerate(self.positions)]
         self._u = np.zeros(n_wheels + self.positions.size)
         self._ahead = np.zeros_like(self._u)
+        # A defect's own sleeper has tables of its own (the periodic ones are the baseline chain's).
+        self._own = {name for name in SUPPORT_TABLES if f"{name}_0" in defects.tables}
 
     @property
     def steps(self) -> int:
@@ -315,13 +319,21 @@ class WithDefects:
         self.main.push(*self._forces(forces, positions))
 
     def responses(self, receivers, wanted) -> list[np.ndarray]:
-        out = self.main.responses(receivers, wanted)
+        x = np.atleast_1d(np.asarray(receivers, float))
+        out = self.main.responses(x, wanted)
+        on = [(r, k) for r in range(x.size) for k in range(self.positions.size)
+              if abs(x[r] - self.positions[k]) <= SAME_POSITION]
         for row, (name, ahead) in zip(out, wanted):
             if ahead > 1 or (ahead == 1 and name != "displacement"):
                 raise ValueError(f"{name} {ahead} steps ahead: a track with defects gives the displacement one step "
                                  "ahead at most")
             if ahead == 1:
-                row += self._next_fixed(receivers)
+                row += self._next_fixed(x)
+            if name in SUPPORT_TABLES and on:
+                if name not in self._own:
+                    raise ValueError(f"{name} at a defect: its kernels were built without the support tables")
+                for r, k in on:
+                    row[r] = self.fixed.responses([self.positions[k]], [(f"{name}_{k}", 0)])[0][0]
         return out
 
     def response(self, name: str, receivers, ahead: int = 0) -> np.ndarray:

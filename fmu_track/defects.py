@@ -21,6 +21,10 @@ that started at its beginning).  The periodic kernels then carry wheels and fixe
 alike; the time domain is checked against the exact Green's function of the defective
 track (:func:`fmu_track.track.greens` with the overrides) in the tests.
 
+A sensor on a defect's own sleeper needs that support's chain: its sleeper displacement,
+acceleration and subgrade force come from the rail motion at the defect, (I + G_MM dK)^-1 u0,
+in tables of their own.
+
 The table of q is over absolute source positions (a grid of d / phases around the
 defects, out to the periodic kernel's reach), stored in the layout of a Kernel with one
 "phase" and that grid's step as its spacing, so that the convolution engine sums it as
@@ -47,17 +51,16 @@ def defect_supports(track: Track) -> np.ndarray:
     return np.array(sorted(track.overrides), dtype=int)
 
 
-def table_name(m: int) -> str:
-    return f"defect_{m}"
-
-
-def build_defect_kernel(track: Track, kernel: Kernel) -> Kernel:
+def build_defect_kernel(track: Track, kernel: Kernel, supports: bool = False) -> Kernel:
     """The fixed-force kernels of the track's defects, for the periodic `kernel` of its
     baseline, in the Kernel layout with one phase: `tables["defect_<k>"][0, i, m - 1]` is
     the mean force (N per N, downward on the rail) at the k-th defect over step m after a
-    unit force began, held over one step, at the source x_k - offsets[i]."""
-    supports = defect_supports(track)
-    if supports.size == 0:
+    unit force began, held over one step, at the source x_k - offsets[i].  `supports` adds,
+    for the k-th defect's own support, "sleeper_displacement_<k>", "sleeper_acceleration_<k>"
+    and "subgrade_force_<k>" at the end of step m (its chain's responses to the rail motion
+    there, which the periodic kernels' support tables, of the baseline chain, do not give)."""
+    defects = defect_supports(track)
+    if defects.size == 0:
         raise ValueError("the track has no defects (no [[override]] in its site)")
     base = baseline(track)
     if coupling_band(base) > 0:
@@ -68,35 +71,49 @@ def build_defect_kernel(track: Track, kernel: Kernel) -> Kernel:
     d, dt, lags = track.spacing, kernel.dt, kernel.lags
     step = d / kernel.phases.size
     reach = float(np.abs(kernel.offsets).max())
-    x_m = supports * d
+    x_m = defects * d
     # Source positions, in cells of `step`, out to the reach beyond the outermost defects.
     cells = np.arange(int(np.floor((x_m.min() - reach) / step)), int(np.ceil((x_m.max() + reach) / step)) + 1)
     sources = cells * step
     n = 1 << int(np.ceil(np.log2(max(8 * lags / 3, 1024))))
     omega = 2 * np.pi * np.fft.rfftfreq(n * FOLD, dt / FOLD)
-    delta = np.stack([track.chain(int(m)).stiffness(omega) for m in supports], axis=1) - base.support.stiffness(omega)[:, None]
+    delta = np.stack([track.chain(int(m)).stiffness(omega) for m in defects], axis=1) - base.support.stiffness(omega)[:, None]
     g_mm = greens(base, x_m, x_m, omega)  # (omega, M, M)
     g_ms = np.swapaxes(greens(base, sources, x_m, omega), 1, 2)  # reciprocity: G(x_m, x_s) = G(x_s, x_m)
-    eye = np.eye(supports.size)
-    t = np.linalg.solve(eye[None] + delta[:, :, None] * g_mm, delta[:, :, None] * eye[None])
-    q = -np.einsum("wab,wbs->asw", t, g_ms)  # (M, sources, omega)
-    mean = hold_factor(omega, dt) / dt  # the mean over the step ending at each sample
-    samples = _samples(q, omega, dt, FOLD, n, mean)[:, :, 1:lags + 1]
-    static = q[:, :, 0].real
-    # The kernel's cut: what is left beyond its lags goes back over the last tenth, as there.
+    eye = np.eye(defects.size)[None]
+    t = np.linalg.solve(eye + delta[:, :, None] * g_mm, delta[:, :, None] * eye)
+    spectra = {"defect": (np.moveaxis(-t @ g_ms, 0, -1), hold_factor(omega, dt) / dt)}  # the mean over the step
+    if supports:
+        # The rail at the defects themselves, u_M = (I + G_MM dK)^-1 G_MS u, and their chains on it.
+        rail = np.moveaxis(np.linalg.solve(eye + g_mm * delta[:, None, :], g_ms), 0, -1)  # (M, sources, omega)
+        ratios = [track.chain(int(m)).responses(omega) for m in defects]
+        sleeper = np.stack([r["sleeper"] for r in ratios])[:, None, :] * rail
+        spectra["sleeper_displacement"] = (sleeper, 1.0)
+        spectra["sleeper_acceleration"] = (sleeper, -omega**2)
+        spectra["subgrade_force"] = (np.stack([r["subgrade_force"] for r in ratios])[:, None, :] * rail, 1.0)
+    # Offsets (receiver x_m minus source) on one grid for every defect: each table is
+    # read only at its own receiver, where the offsets it needs are x_m - sources.
+    lo = int(defects.min() * kernel.phases.size - cells.max())
+    hi = int(defects.max() * kernel.phases.size - cells.min())
+    offsets = np.arange(lo, hi + 1) * step
+    tables = {}
+    for name, (spectrum, factor) in spectra.items():
+        samples = _cut(spectrum, omega, dt, n, lags, factor)
+        for k, m in enumerate(defects):
+            table = np.zeros((1, offsets.size, lags))
+            table[0, m * kernel.phases.size - cells - lo] = samples[k]  # at each source's offset
+            tables[f"{name}_{k}"] = table
+    return Kernel(dt, step, np.zeros(1), offsets, tables, np.zeros((1, offsets.size)), kernel.tail_fraction,
+                  kernel.acausal_fraction)
+
+
+def _cut(spectrum: np.ndarray, omega: np.ndarray, dt: float, n: int, lags: int, factor) -> np.ndarray:
+    """Samples 1 .. lags of a spectrum (last axis) for a force held over one step, what is
+    left beyond them put back over the last tenth as in the periodic kernels, so that they
+    sum to the static value."""
+    samples = _samples(spectrum, omega, dt, FOLD, n, factor)[..., 1:lags + 1]
+    static = (spectrum[..., 0] * np.atleast_1d(factor)[0]).real
     width = max(1, lags // 10)
     ramp = np.zeros(lags)
     ramp[lags - width:] = 1.0 / width
-    samples += (static - samples.sum(axis=2))[:, :, None] * ramp
-    # Offsets (receiver x_m minus source) on one grid for every defect: each table is
-    # read only at its own receiver, where the offsets it needs are x_m - sources.
-    lo = int(supports.min() * kernel.phases.size - cells.max())
-    hi = int(supports.max() * kernel.phases.size - cells.min())
-    offsets = np.arange(lo, hi + 1) * step
-    tables, statics = {}, np.zeros((1, offsets.size))
-    for k, m in enumerate(supports):
-        table = np.zeros((1, offsets.size, lags))
-        at = m * kernel.phases.size - cells - lo  # offset index of each source
-        table[0, at] = samples[k]
-        tables[table_name(k)] = table
-    return Kernel(dt, step, np.zeros(1), offsets, tables, statics, kernel.tail_fraction, kernel.acausal_fraction)
+    return samples + (static - samples.sum(axis=-1))[..., None] * ramp

@@ -97,6 +97,44 @@ def test_a_stiff_pad_converges_on_the_exact_track_at_second_order(site_track):
     assert fine < 0.05
 
 
+def test_the_sleeper_of_a_hanging_tie_moves_as_on_the_exact_track(site_track):
+    """The sleeper on the hanging tie (its own chain on the rail's motion there, from the
+    wheels' forces directly) and a baseline sleeper next to it (the periodic support tables
+    under wheels and fixed forces), against the exact track's support responses."""
+    from fmu_track.track import support_responses
+
+    track = with_hanging_ties(site_track, [1], ballast_stiffness=7e3, ballast_damping=100.0)  # a void: no dashpot either
+    kernel = build_kernel(site_track, DT, phases=8, reach=8.0, supports=True)
+    step = track.spacing / 8
+    steps = min(kernel.lags, int(3.0 / step))
+    path = np.round((-1.0 + np.arange(steps + 1) * step) / step) * step
+    forces = 1e5 * (1 + 0.3 * np.random.default_rng(5).standard_normal(steps))
+    grid = np.unique(path)
+    index = np.searchsorted(grid, path)
+    conv = WithDefects(kernel, build_defect_kernel(track, kernel, supports=True), [track.spacing], 1)
+    wanted = [("sleeper_displacement", 0), ("subgrade_force", 0)]
+    ours = []
+    for k, f in enumerate(forces):
+        conv.push([f], [path[k]])
+        ours.append(np.concatenate(conv.responses([track.spacing, 2 * track.spacing], wanted)))
+    ours = np.array(ours)  # columns: sleeper 1, sleeper 2, subgrade force 1, subgrade force 2
+    n = 4096
+    omega = 2 * np.pi * np.fft.rfftfreq(4 * n, DT / 4)
+    exact = support_responses(track, [1, 2], grid, omega)
+    plain = support_responses(baseline(track), [1], grid, omega)
+    for column, (key, support, tolerance) in enumerate([("sleeper", 0, 1e-4), ("sleeper", 1, 1e-2),
+                                                        ("subgrade_force", 0, 1e-4), ("subgrade_force", 1, 1e-2)]):
+        g = np.moveaxis(exact[key][:, support:support + 1, :], 0, -1)
+        h = np.repeat(_samples(g, omega, DT, 4, n, 1.0)[..., 1:kernel.lags + 1], grid.size, axis=0)
+        ref = reference(h, index, forces)
+        assert np.abs(ours[:, column] - ref).max() < tolerance * np.abs(ref).max(), (key, support)
+    # The hanging tie's sleeper passes little to its ballast: far less than a sound one.
+    g = np.moveaxis(plain["subgrade_force"], 0, -1)
+    sound = reference(np.repeat(_samples(g, omega, DT, 4, n, 1.0)[..., 1:kernel.lags + 1], grid.size, axis=0),
+                      index, forces)
+    assert np.abs(ours[:, 2]).max() < 0.1 * np.abs(sound).max()
+
+
 def test_a_hanging_tie_deflects_more_under_a_static_load(site_track):
     """Static check against the exact track: a load held on the hanging tie settles on the
     exact static deflection there."""
@@ -126,13 +164,14 @@ def hanging_tie_fmu(tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("defect_fmu")
     site = hanging_tie_site(folder, 3)
-    build = build_track_fmu(site, 1, folder / "tie.fmu", DT, Sensors((3 * 0.61,), (10,)))
+    build = build_track_fmu(site, 1, folder / "tie.fmu", DT, Sensors((3 * 0.61,), (3, 10)))
     return site, build
 
 
 def test_the_track_fmu_carries_a_hanging_tie(hanging_tie_fmu, tmp_path):
     """The FMU steps the engine's fixed sources (held to the exact track above), and they
-    change its deflection."""
+    change its deflection; its sleeper sensors on the tie and on a sound support give the
+    engine's answers there."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
     from fmpy.validation import validate_fmu
@@ -148,17 +187,22 @@ def test_the_track_fmu_carries_a_hanging_tie(hanging_tie_fmu, tmp_path):
     f.enterInitializationMode()
     f.exitInitializationMode()
     track = site.track()
-    conv = WithDefects(build.kernel, build_defect_kernel(track, build.kernel), [3 * track.spacing], 1)
+    conv = WithDefects(build.kernel, build_defect_kernel(track, build.kernel, supports=True), [3 * track.spacing], 1)
     periodic = Convolution(build.kernel, 1)
+    outputs = ["wheel[1].rail_displacement", "rail[1].displacement", "sleeper[1].displacement",
+               "sleeper[1].subgrade_force", "sleeper[2].displacement"]
     ours, plain, lib = [], [], []
     for n in range(400):
         x = 20.0 * n * DT
         f.setReal([vr["wheel[1].force"], vr["wheel[1].position"]], [1e5, x])
         f.doStep(n * DT, DT)
-        ours.append(f.getReal([vr["wheel[1].rail_displacement"], vr["rail[1].displacement"]]))
+        ours.append(f.getReal([vr[name] for name in outputs]))
         conv.push([1e5], [x])
         periodic.push([1e5], [x])
-        lib.append([conv.response("displacement", [x])[0], conv.response("displacement", [3 * track.spacing])[0]])
+        sleepers = conv.responses([3 * track.spacing, 10 * track.spacing],
+                                  [("sleeper_displacement", 0), ("subgrade_force", 0)])
+        lib.append([conv.response("displacement", [x])[0], conv.response("displacement", [3 * track.spacing])[0],
+                    sleepers[0][0], sleepers[1][0], sleepers[0][1]])
         plain.append(periodic.response("displacement", [x])[0])
     ours, lib = np.array(ours), np.array(lib)
     assert np.allclose(ours, lib, rtol=1e-10, atol=1e-15)
@@ -217,16 +261,6 @@ def test_a_preloaded_wheel_on_a_hanging_tie_starts_settled(hanging_tie_fmu, tmp_
         conv.push([1e5], [at])
         ref.append(conv.response("displacement", [x0 if n == -1 else at])[0])  # the FMU's outputs: where set
     assert np.allclose(u, ref[-21:], rtol=1e-12)
-
-
-def test_a_sleeper_sensor_on_a_defect_is_refused(hanging_tie_fmu, tmp_path):
-    from cosim.fmu_build import build_track_fmu
-    from fmu_track.fmu_interface import Sensors
-
-    site, _ = hanging_tie_fmu
-    with pytest.raises(ValueError, match=r"sleeper sensors \[3\] sit on supports the site overrides"):
-        build_track_fmu(site, 1, tmp_path / "x.fmu", DT, Sensors((), (3,)))
-    assert not (tmp_path / "x.fmu").exists()
 
 
 def test_build_track_takes_a_site_with_a_hanging_tie(hanging_tie_fmu, capsys, tmp_path):
