@@ -220,16 +220,18 @@ class Convolution:
         """Rail displacement at `receivers` at the end of one step per newton held over it at
         each of `sources` (m/N, shape (n_receivers, n_sources)): the instantaneous compliance
         between wheels, at their places in the bay."""
-        x = np.atleast_1d(np.asarray(receivers, float))
         src = np.atleast_1d(np.asarray(sources, float))
-        values, phases = self._entries(src, np.ones(src.size))
-        out = np.empty((x.size, src.size))
-        for j in range(src.size):
-            column = np.zeros((1, x.size))
-            one_v, one_p = (np.ascontiguousarray(a[:, j:j + 1, None]) for a in (values, phases))
-            self._call(x, one_v, one_p, 0, 1, [("displacement", 0)], column)
-            out[:, j] = column[0]
-        return out
+        return np.stack([self.one_step(receivers, [1.0], src[j:j + 1]) for j in range(src.size)], axis=1)
+
+    def one_step(self, receivers, forces, sources) -> np.ndarray:
+        """Rail displacement (m) at `receivers` at the end of one step of `forces` (N) held
+        over it at `sources` (m), the history aside."""
+        x = np.atleast_1d(np.asarray(receivers, float))
+        values, phases = self._entries(np.atleast_1d(np.asarray(sources, float)), np.asarray(forces, float))
+        out = np.zeros((1, x.size))
+        self._call(x, np.ascontiguousarray(values[:, :, None]), np.ascontiguousarray(phases[:, :, None]), 0, 1,
+                   [("displacement", 0)], out)
+        return out[0]
 
     def _call(self, x, hv, hp, head, rows, wanted, out, tail: bool = False) -> None:
         key = (tuple(wanted), tail)
@@ -288,9 +290,10 @@ class WithDefects:
         self.main = Convolution(kernel, n_wheels + self.positions.size, compiled, plan=plan)
         self.fixed = Convolution(defects, n_wheels, self.main.compiled, multirate=False)
         self.lags, self.levels, self.compiled = self.main.lags, self.main.levels, self.main.compiled
-        # Each defect's table is read at its own receiver only: one sum per defect.
-        self._now = [([x], [(f"defect_{k}", 0)]) for k, x in enumerate(self.positions)]
-        self._next = [([x], [(f"defect_{k}", 1)]) for k, x in enumerate(self.positions)]
+        # Each defect's table is read at its own receiver only: one sum per defect, for this
+        # step's fixed force and the next one's from the forces so far (rows of _fixed).
+        self._calls = [([x], [(f"defect_{k}", 0), (f"defect_{k}", 1)]) for k, x in enumerate(self.positions)]
+        self._fixed = np.zeros((2, self.positions.size))
         self._u = np.zeros(n_wheels + self.positions.size)
         self._ahead = np.zeros_like(self._u)
         # A defect's own sleeper has tables of its own (the periodic ones are the baseline chain's).
@@ -303,17 +306,21 @@ class WithDefects:
     def clear(self) -> None:
         self.main.clear()
         self.fixed.clear()
+        self._fixed[:] = 0.0
 
     def _forces(self, forces, positions):
         """Record the wheels' forces; all forces and positions of the coming step."""
         f, x = np.asarray(forces, float), np.asarray(positions, float)
         self.fixed.push(f, x)
-        return np.concatenate([f, self.fixed_forces()]), np.concatenate([x, self.positions])
+        for k, call in enumerate(self._calls):
+            now, ahead = self.fixed.responses(*call)
+            self._fixed[:, k] = now[0], ahead[0]
+        return np.concatenate([f, self._fixed[0]]), np.concatenate([x, self.positions])
 
     def fixed_forces(self, ahead: int = 0) -> np.ndarray:
         """The forces (N, downward, on the rail) at the defects over the newest step, or the
         next one (`ahead` = 1) from the wheel forces so far."""
-        return np.array([self.fixed.responses(*call)[0][0] for call in (self._next if ahead else self._now)])
+        return self._fixed[1 if ahead else 0].copy()
 
     def push(self, forces, positions) -> None:
         self.main.push(*self._forces(forces, positions))
@@ -347,7 +354,7 @@ class WithDefects:
     def _next_fixed(self, receivers) -> np.ndarray:
         """What the next step's fixed forces, as the forces so far make them, add at the
         end of that step."""
-        return self.main.one_step_compliance(receivers, self.positions) @ self.fixed_forces(ahead=1)
+        return self.main.one_step(receivers, self._fixed[1], self.positions)
 
     def start(self, before, positions, displacement, free) -> None:
         x = np.asarray(positions, float)
