@@ -223,14 +223,14 @@ class Convolution:
         src = np.atleast_1d(np.asarray(sources, float))
         return np.stack([self.one_step(receivers, [1.0], src[j:j + 1]) for j in range(src.size)], axis=1)
 
-    def one_step(self, receivers, forces, sources) -> np.ndarray:
+    def one_step(self, receivers, forces, sources, later: int = 0) -> np.ndarray:
         """Rail displacement (m) at `receivers` at the end of one step of `forces` (N) held
-        over it at `sources` (m), the history aside."""
+        over it at `sources` (m), or `later` steps after, the history aside."""
         x = np.atleast_1d(np.asarray(receivers, float))
         values, phases = self._entries(np.atleast_1d(np.asarray(sources, float)), np.asarray(forces, float))
         out = np.zeros((1, x.size))
         self._call(x, np.ascontiguousarray(values[:, :, None]), np.ascontiguousarray(phases[:, :, None]), 0, 1,
-                   [("displacement", 0)], out)
+                   [("displacement", later)], out)
         return out[0]
 
     def _call(self, x, hv, hp, head, rows, wanted, out, tail: bool = False) -> None:
@@ -277,11 +277,11 @@ class WithDefects:
     defects' own kernels (fmu_track.defects).  The same calls as Convolution, on the
     wheels alone; no compiled advancer (each step makes a few calls of each sum).
 
-    The free displacement (advance, and response one step ahead) includes the fixed
-    forces of the next step as the forces so far make them; what the next step's wheel
-    forces add to those within that step is left out (the defect's reaction within one
-    step of a force that began in it, times the rail's one-step compliance: a second-order
-    term of the instantaneous compliance)."""
+    The free displacement (advance, and the displacement one or two steps ahead) includes
+    the fixed forces of the steps to come as the forces so far make them; what the coming
+    steps' wheel forces add to those within their step is left out (the defect's reaction
+    within one step of a force that began in it, times the rail's one-step compliance: a
+    second-order term of the instantaneous compliance)."""
 
     def __init__(self, kernel, defects, positions, n_wheels: int, compiled: bool | None = None,
                  plan: dict | None = None):
@@ -291,9 +291,9 @@ class WithDefects:
         self.fixed = Convolution(defects, n_wheels, self.main.compiled, multirate=False)
         self.lags, self.levels, self.compiled = self.main.lags, self.main.levels, self.main.compiled
         # Each defect's table is read at its own receiver only: one sum per defect, for this
-        # step's fixed force and the next one's from the forces so far (rows of _fixed).
-        self._calls = [([x], [(f"defect_{k}", 0), (f"defect_{k}", 1)]) for k, x in enumerate(self.positions)]
-        self._fixed = np.zeros((2, self.positions.size))
+        # step's fixed force and the next two's from the forces so far (rows of _fixed).
+        self._calls = [([x], [(f"defect_{k}", a) for a in range(3)]) for k, x in enumerate(self.positions)]
+        self._fixed = np.zeros((3, self.positions.size))
         self._u = np.zeros(n_wheels + self.positions.size)
         self._ahead = np.zeros_like(self._u)
         # A defect's own sleeper has tables of its own (the periodic ones are the baseline chain's).
@@ -313,14 +313,13 @@ class WithDefects:
         f, x = np.asarray(forces, float), np.asarray(positions, float)
         self.fixed.push(f, x)
         for k, call in enumerate(self._calls):
-            now, ahead = self.fixed.responses(*call)
-            self._fixed[:, k] = now[0], ahead[0]
+            self._fixed[:, k] = [row[0] for row in self.fixed.responses(*call)]
         return np.concatenate([f, self._fixed[0]]), np.concatenate([x, self.positions])
 
     def fixed_forces(self, ahead: int = 0) -> np.ndarray:
-        """The forces (N, downward, on the rail) at the defects over the newest step, or the
-        next one (`ahead` = 1) from the wheel forces so far."""
-        return self._fixed[1 if ahead else 0].copy()
+        """The forces (N, downward, on the rail) at the defects over the newest step, or
+        over the step `ahead` (1 or 2) steps later from the wheel forces so far."""
+        return self._fixed[ahead].copy()
 
     def push(self, forces, positions) -> None:
         self.main.push(*self._forces(forces, positions))
@@ -331,11 +330,11 @@ class WithDefects:
         on = [(r, k) for r in range(x.size) for k in range(self.positions.size)
               if abs(x[r] - self.positions[k]) <= SAME_POSITION]
         for row, (name, ahead) in zip(out, wanted):
-            if ahead > 1 or (ahead == 1 and name != "displacement"):
-                raise ValueError(f"{name} {ahead} steps ahead: a track with defects gives the displacement one step "
+            if ahead > 2 or (ahead and name != "displacement"):
+                raise ValueError(f"{name} {ahead} steps ahead: a track with defects gives the displacement two steps "
                                  "ahead at most")
-            if ahead == 1:
-                row += self._next_fixed(x)
+            if ahead:
+                row += self._coming(x, ahead)
             if name in SUPPORT_TABLES and on:
                 if name not in self._own:
                     raise ValueError(f"{name} at a defect: its kernels were built without the support tables")
@@ -351,10 +350,10 @@ class WithDefects:
         left out (see the class)."""
         return self.main.one_step_compliance(receivers, sources)
 
-    def _next_fixed(self, receivers) -> np.ndarray:
-        """What the next step's fixed forces, as the forces so far make them, add at the
-        end of that step."""
-        return self.main.one_step(receivers, self._fixed[1], self.positions)
+    def _coming(self, receivers, ahead: int) -> np.ndarray:
+        """What the fixed forces of the next `ahead` steps, as the forces so far make them,
+        add `ahead` steps on."""
+        return sum(self.main.one_step(receivers, self._fixed[s], self.positions, ahead - s) for s in range(1, ahead + 1))
 
     def start(self, before, positions, displacement, free) -> None:
         x = np.asarray(positions, float)
@@ -374,7 +373,7 @@ class WithDefects:
         n = self.wheels
         displacement[:] = self._u[:n]
         # Where the main convolution put each wheel for the free displacement.
-        free[:] = self._ahead[:n] + self._next_fixed(self.main._free_state[1:n + 1])
+        free[:] = self._ahead[:n] + self._coming(self.main._free_state[1:n + 1], 1)
 
 
 def held_force_response(kernel, position, forces, steps: int, defects=None,

@@ -261,9 +261,6 @@ class TrackFmu(Fmi2Slave):
         if delay not in (0.0, 1.0):
             return (f"input_delay = {delay!r}: must be 0 (Gauss-Seidel master, the vehicle first) "
                     "or 1 (Jacobi master: every force arrives one step late)")
-        if delay and self.defects:
-            return ("input_delay = 1: this track has defects (overridden supports), which it models under a "
-                    "Gauss-Seidel master only (input_delay = 0, the vehicle first)")
         self.delay = int(delay)
         self.conv.clear()
         dt = self.kernel.dt

@@ -211,21 +211,56 @@ def test_the_track_fmu_carries_a_hanging_tie(hanging_tie_fmu, tmp_path):
     f.freeInstance()
 
 
-def test_a_jacobi_master_is_refused_with_a_message(hanging_tie_fmu, tmp_path):
-    """Through the master, which tells what each FMU logged (fmpy keeps one logger callback
-    for the whole process)."""
-    from cosim.coupling import vehicle_on_track, write_scenario
-    from cosim.fmu_build import build_track_fmu, build_vehicle_fmu
-    from cosim.master import RunError, run
-    from cosim.scenario import load_scenario
-    from vehicle_models.vehicle import load_vehicle
+def test_the_free_displacement_holds_the_fixed_forces_to_come(site_track):
+    """One and two steps ahead, the free displacement is what the rail does if no wheel
+    force comes: the fixed forces of those steps included, as the forces so far make them."""
+    track = with_hanging_ties(site_track, [0, 1], ballast_stiffness=7e3)
+    kernel = build_kernel(site_track, DT, phases=8, reach=8.0)
+    defects = build_defect_kernel(track, kernel)
+    rng = np.random.default_rng(7)
+    conv = WithDefects(kernel, defects, [0.0, track.spacing], 2)
+    for n in range(60):
+        conv.push(1e5 * (1 + 0.3 * rng.standard_normal(2)), [-0.6 + 0.03 * n, -2.0 + 0.03 * n])
+    x = np.array([1.2, -0.3])
+    free = [conv.response("displacement", x, ahead) for ahead in (1, 2)]
+    mutated = conv.main.response("displacement", x, 2)  # the periodic sum alone misses them
+    for ahead in (1, 2):
+        conv.push([0.0, 0.0], [1.25, -0.25])
+        assert np.allclose(conv.response("displacement", x), free[ahead - 1], rtol=1e-12, atol=0)
+    assert np.abs(mutated - free[1]).max() > 1e-3 * np.abs(free[1]).max()
 
-    site, _ = hanging_tie_fmu
-    track = build_track_fmu(site, 4, tmp_path / "track.fmu", DT)
-    vehicle = build_vehicle_fmu(load_vehicle("acela-power-car"), tmp_path / "vehicle.fmu")
-    text = vehicle_on_track("jacobi", track.path, vehicle, tmp_path / "out", 20.0, 10.0, 20 * DT, DT, "jacobi")
-    with pytest.raises(RunError, match=r"FMU 'track' failed .*input_delay = 1: .*Gauss-Seidel master only"):
-        run(load_scenario(write_scenario(tmp_path / "jacobi.toml", text)), show_progress=False)
+
+def test_the_track_fmu_with_a_hanging_tie_under_a_jacobi_master(hanging_tie_fmu, tmp_path):
+    """input_delay = 1: each force arrives a step late and the outputs are those of the
+    step's start; the free displacement two steps on holds the fixed forces to come."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    site, build = hanging_tie_fmu
+    md = read_model_description(str(build.path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(build.path), str(tmp_path / "jacobi")),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="jacobi")
+    f.instantiate()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.setReal([vr["input_delay"]], [1.0])
+    f.exitInitializationMode()
+    track = site.track()
+    conv = WithDefects(build.kernel, build_defect_kernel(track, build.kernel, supports=True), [3 * track.spacing], 1)
+    speed, outputs = 20.0, [vr["wheel[1].rail_displacement"], vr["wheel[1].rail_free_displacement"]]
+    for n in range(300):
+        x, force = speed * n * DT, 1e5 * (1 + 0.2 * np.sin(0.3 * n))
+        f.setReal([vr["wheel[1].force"], vr["wheel[1].position"]], [force, x])
+        f.doStep(n * DT, DT)
+        u, free = f.getReal(outputs)
+        conv.push([force], [x])
+        assert np.isclose(u, conv.response("displacement", [x])[0], rtol=1e-10, atol=1e-16)
+        if n > 3:  # the wheel's extrapolation has three positions of the run behind it
+            ahead = conv.response("displacement", [x + 2 * speed * DT], ahead=2)[0]
+            assert np.isclose(free, ahead, rtol=1e-10, atol=1e-16)
+    f.terminate()
+    f.freeInstance()
 
 
 def test_a_preloaded_wheel_on_a_hanging_tie_starts_settled(hanging_tie_fmu, tmp_path):

@@ -91,7 +91,8 @@ def test_cosimulation_agrees_with_the_monolithic_reference(tmp_path):
 def test_cosimulation_over_a_hanging_tie_agrees_with_the_monolithic_reference(tmp_path):
     """The power car on a smooth rail over a hanging tie (support 46, 28.06 m: each wheel
     passes it), the tie's ballast gone: the track FMU's fixed sources under the fmpy master
-    at 1e-4 s against the monolithic loop at 2.5e-5 s with the same fixed sources."""
+    at 1e-4 s, Gauss-Seidel and Jacobi, against the monolithic loop at 2.5e-5 s with the same
+    fixed sources."""
     from defect_sites import hanging_tie_site
 
     site = hanging_tie_site(tmp_path, 46)
@@ -100,9 +101,10 @@ def test_cosimulation_over_a_hanging_tie_agrees_with_the_monolithic_reference(tm
     assert sag > 1.3 * smooth_sag  # the rail sags further over the tie
     vehicle_fmu = build_vehicle_fmu(load_vehicle("acela-power-car"), tmp_path / "vehicle.fmu")
     track = build_track_fmu(site, 4, tmp_path / "track.fmu", 1e-4)
-    text = vehicle_on_track("tie", track.path, vehicle_fmu, tmp_path / "out", SPEED, X0, DURATION, 1e-4)
-    result = run(load_scenario(write_scenario(tmp_path / "tie.toml", text)), show_progress=False)
-    peak = max(result.column("vehicle", f"wheel[{i}].contact_force").max() for i in range(1, 5))
-    deflection = max(result.column("track", f"wheel[{i}].rail_displacement").max() for i in range(1, 5))
-    assert abs(peak / reference - 1) < 0.01
-    assert abs(deflection / sag - 1) < 0.01
+    for algorithm in ("gauss-seidel", "jacobi"):
+        text = vehicle_on_track("tie", track.path, vehicle_fmu, tmp_path / "out", SPEED, X0, DURATION, 1e-4, algorithm)
+        result = run(load_scenario(write_scenario(tmp_path / f"tie-{algorithm}.toml", text)), show_progress=False)
+        peak = max(result.column("vehicle", f"wheel[{i}].contact_force").max() for i in range(1, 5))
+        deflection = max(result.column("track", f"wheel[{i}].rail_displacement").max() for i in range(1, 5))
+        assert abs(peak / reference - 1) < 0.01, algorithm
+        assert abs(deflection / sag - 1) < 0.01, algorithm
