@@ -223,14 +223,14 @@ class Convolution:
         src = np.atleast_1d(np.asarray(sources, float))
         return np.stack([self.one_step(receivers, [1.0], src[j:j + 1]) for j in range(src.size)], axis=1)
 
-    def one_step(self, receivers, forces, sources, later: int = 0) -> np.ndarray:
-        """Rail displacement (m) at `receivers` at the end of one step of `forces` (N) held
-        over it at `sources` (m), or `later` steps after, the history aside."""
+    def one_step(self, receivers, forces, sources, later: int = 0, name: str = "displacement") -> np.ndarray:
+        """The `name` response (rail displacement, m) at `receivers` at the end of one step of
+        `forces` (N) held over it at `sources` (m), or `later` steps after, the history aside."""
         x = np.atleast_1d(np.asarray(receivers, float))
         values, phases = self._entries(np.atleast_1d(np.asarray(sources, float)), np.asarray(forces, float))
         out = np.zeros((1, x.size))
         self._call(x, np.ascontiguousarray(values[:, :, None]), np.ascontiguousarray(phases[:, :, None]), 0, 1,
-                   [("displacement", later)], out)
+                   [(name, later)], out)
         return out[0]
 
     def _call(self, x, hv, hp, head, rows, wanted, out, tail: bool = False) -> None:
@@ -330,16 +330,16 @@ class WithDefects:
         on = [(r, k) for r in range(x.size) for k in range(self.positions.size)
               if abs(x[r] - self.positions[k]) <= SAME_POSITION]
         for row, (name, ahead) in zip(out, wanted):
-            if ahead > 2 or (ahead and name != "displacement"):
-                raise ValueError(f"{name} {ahead} steps ahead: a track with defects gives the displacement two steps "
-                                 "ahead at most")
+            if ahead > 2:
+                raise ValueError(f"{name} {ahead} steps ahead: a track with defects gives responses two steps ahead "
+                                 "at most")
             if ahead:
-                row += self._coming(x, ahead)
+                row += self._coming(x, ahead, name)
             if name in SUPPORT_TABLES and on:
                 if name not in self._own:
                     raise ValueError(f"{name} at a defect: its kernels were built without the support tables")
                 for r, k in on:
-                    row[r] = self.fixed.responses([self.positions[k]], [(f"{name}_{k}", 0)])[0][0]
+                    row[r] = self.fixed.responses([self.positions[k]], [(f"{name}_{k}", ahead)])[0][0]
         return out
 
     def response(self, name: str, receivers, ahead: int = 0) -> np.ndarray:
@@ -350,10 +350,11 @@ class WithDefects:
         left out (see the class)."""
         return self.main.one_step_compliance(receivers, sources)
 
-    def _coming(self, receivers, ahead: int) -> np.ndarray:
+    def _coming(self, receivers, ahead: int, name: str = "displacement") -> np.ndarray:
         """What the fixed forces of the next `ahead` steps, as the forces so far make them,
-        add `ahead` steps on."""
-        return sum(self.main.one_step(receivers, self._fixed[s], self.positions, ahead - s) for s in range(1, ahead + 1))
+        add to the `name` response `ahead` steps on."""
+        return sum(self.main.one_step(receivers, self._fixed[s], self.positions, ahead - s, name)
+                   for s in range(1, ahead + 1))
 
     def start(self, before, positions, displacement, free) -> None:
         x = np.asarray(positions, float)
@@ -376,18 +377,12 @@ class WithDefects:
         free[:] = self._ahead[:n] + self._coming(self.main._free_state[1:n + 1], 1)
 
 
-def held_force_response(kernel, position, forces, steps: int, defects=None,
-                        defect_positions=()) -> tuple[np.ndarray, np.ndarray]:
+def held_force_response(kernel, position, forces, steps: int) -> tuple[np.ndarray, np.ndarray]:
     """Rail displacement under each wheel at the end of each of `steps` steps, the wheels
     at position(t) (m, an array per time) and their constant forces (N) held at each
     step's mid-point position: the plain time-domain answer for loads moving along any
-    speed history.  With `defects` (the fixed-force kernels of fmu_track.defects, the
-    defects at `defect_positions`), the track with those defects.  Returns the times (s)
-    and the displacements (steps, wheels)."""
-    if defects is None:
-        conv = Convolution(kernel, len(forces))
-    else:
-        conv = WithDefects(kernel, defects, defect_positions, len(forces))
+    speed history.  Returns the times (s) and the displacements (steps, wheels)."""
+    conv = Convolution(kernel, len(forces))
     out = np.empty((steps, len(forces)))
     for n in range(steps):
         conv.push(forces, position((n + 0.5) * kernel.dt))

@@ -249,6 +249,10 @@ def test_the_track_fmu_with_a_hanging_tie_under_a_jacobi_master(hanging_tie_fmu,
     track = site.track()
     conv = WithDefects(build.kernel, build_defect_kernel(track, build.kernel, supports=True), [3 * track.spacing], 1)
     speed, outputs = 20.0, [vr["wheel[1].rail_displacement"], vr["wheel[1].rail_free_displacement"]]
+    # At the start the outputs are those a step on from the forces before t = 0 (none here),
+    # every table included: all of them read, the tie's own sleeper too.
+    names = ["wheel[1].rail_velocity", "rail[1].displacement", "sleeper[1].displacement", "sleeper[2].acceleration"]
+    assert f.getReal([vr[name] for name in names]) == [0.0] * 4
     for n in range(300):
         x, force = speed * n * DT, 1e5 * (1 + 0.2 * np.sin(0.3 * n))
         f.setReal([vr["wheel[1].force"], vr["wheel[1].position"]], [force, x])
@@ -259,6 +263,10 @@ def test_the_track_fmu_with_a_hanging_tie_under_a_jacobi_master(hanging_tie_fmu,
         if n > 3:  # the wheel's extrapolation has three positions of the run behind it
             ahead = conv.response("displacement", [x + 2 * speed * DT], ahead=2)[0]
             assert np.isclose(free, ahead, rtol=1e-10, atol=1e-16)
+        if n % 50 == 49:
+            sleepers = conv.responses([3 * track.spacing, 10 * track.spacing], [("sleeper_displacement", 0)])[0]
+            values = f.getReal([vr["wheel[1].rail_velocity"], vr["sleeper[1].displacement"], vr["sleeper[2].displacement"]])
+            assert np.allclose(values, [conv.response("velocity", [x])[0], *sleepers], rtol=1e-10, atol=1e-16)
     f.terminate()
     f.freeInstance()
 
