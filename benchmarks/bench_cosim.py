@@ -101,10 +101,12 @@ def main():
             bench_ties(power, tmp, args)
         if 2 in items:
             bench_acela(site, power, tmp, args)
+        soil = load_site("kingston-site1-fem25d")
         if 4 in items:
-            bench_soil(power, tmp, args)
+            bench_ground("4. soft ground: track FMU of kingston-site1-fem25d at the local level", local_level(soil),
+                         "soil4", power, tmp, args.soil_duration)
         if 5 in items and not args.skip_coupled:
-            bench_coupled(power, tmp, args)
+            bench_ground("5. the same site at the coupled level", soil, "coupled4", power, tmp, args.coupled_duration)
 
 
 def bench_one(track4, power, tmp, args):
@@ -161,26 +163,16 @@ def bench_acela(site, power, tmp, args):
           f"{s['real_time_factor']:.1f}")
 
 
-def bench_soil(power, tmp, args):
+def bench_ground(label, site, name, power, tmp, duration):
+    """Items 4 and 5: the vehicle on a soft-ground site, its track FMU built first."""
     start = time.perf_counter()
-    soil = build_track_fmu(local_level(load_site("kingston-site1-fem25d")), 4, tmp / "soil4.fmu")
-    print(f"4. soft ground: track FMU of kingston-site1-fem25d at the local level (kernels {soil.kernel.lags} "
-          f"lags x {soil.kernel.offsets.size} offsets) in {time.perf_counter() - start:.1f} s")
-    text = vehicle_on_track("soil4", soil.path, power, tmp / "soil", SPEED, 20.0, args.soil_duration)
-    s = run(load_scenario(write_scenario(tmp / "soil4.toml", text)), show_progress=False).summary()
+    soil = build_track_fmu(site, 4, tmp / f"{name}.fmu")
+    print(f"{label} (kernels {soil.kernel.lags} lags x {soil.kernel.offsets.size} offsets) in "
+          f"{time.perf_counter() - start:.1f} s")
+    text = vehicle_on_track(name, soil.path, power, tmp / name, SPEED, 20.0, duration)
+    s = run(load_scenario(write_scenario(tmp / f"{name}.toml", text)), show_progress=False).summary()
     print(f"   {s['steps']} steps: wall {s['wall_s']:.1f} s, {1e6 * s['wall_s'] / s['steps']:.0f} us per step, "
-          f"real-time factor {s['real_time_factor']:.2f}")
-
-
-def bench_coupled(power, tmp, args):
-    start = time.perf_counter()
-    coupled = build_track_fmu(load_site("kingston-site1-fem25d"), 4, tmp / "coupled4.fmu")
-    print(f"5. the same site at the coupled level (kernels {coupled.kernel.lags} lags x "
-          f"{coupled.kernel.offsets.size} offsets) in {time.perf_counter() - start:.1f} s")
-    text = vehicle_on_track("coupled4", coupled.path, power, tmp / "coupled", SPEED, 20.0, args.coupled_duration)
-    s = run(load_scenario(write_scenario(tmp / "coupled4.toml", text)), show_progress=False).summary()
-    print(f"   {s['steps']} steps: wall {s['wall_s']:.1f} s, real-time factor {s['real_time_factor']:.2f}, "
-          f"peak rail deflection {s['peak_rail_deflection_mm']:.2f} mm")
+          f"real-time factor {s['real_time_factor']:.2f}, peak rail deflection {s['peak_rail_deflection_mm']:.2f} mm")
 
 
 if __name__ == "__main__":

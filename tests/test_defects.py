@@ -168,24 +168,34 @@ def hanging_tie_fmu(tmp_path_factory):
     return site, build
 
 
+def opened(build, folder, name, values=None):
+    """The track FMU instantiated from a folder of its own, `values` (name: value) set
+    during initialisation; the instance and its value references."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(build.path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(build.path), str(folder / name)),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    f.instantiate()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    if values:
+        f.setReal([vr[key] for key in values], list(values.values()))
+    f.exitInitializationMode()
+    return f, vr
+
+
 def test_the_track_fmu_carries_a_hanging_tie(hanging_tie_fmu, tmp_path):
     """The FMU steps the engine's fixed sources (held to the exact track above), and they
     change its deflection; its sleeper sensors on the tie and on a sound support give the
     engine's answers there."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
     from fmpy.validation import validate_fmu
 
     site, build = hanging_tie_fmu
     assert validate_fmu(str(build.path)) == []
-    md = read_model_description(str(build.path))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(build.path), str(tmp_path / "tie")),
-                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="tie")
-    f.instantiate()
-    f.setupExperiment(startTime=0.0)
-    f.enterInitializationMode()
-    f.exitInitializationMode()
+    f, vr = opened(build, tmp_path, "tie")
     track = site.track()
     conv = WithDefects(build.kernel, build_defect_kernel(track, build.kernel, supports=True), [3 * track.spacing], 1)
     periodic = Convolution(build.kernel, 1)
@@ -233,19 +243,8 @@ def test_the_free_displacement_holds_the_fixed_forces_to_come(site_track):
 def test_the_track_fmu_with_a_hanging_tie_under_a_jacobi_master(hanging_tie_fmu, tmp_path):
     """input_delay = 1: each force arrives a step late and the outputs are those of the
     step's start; the free displacement two steps on holds the fixed forces to come."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-
     site, build = hanging_tie_fmu
-    md = read_model_description(str(build.path))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(build.path), str(tmp_path / "jacobi")),
-                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="jacobi")
-    f.instantiate()
-    f.setupExperiment(startTime=0.0)
-    f.enterInitializationMode()
-    f.setReal([vr["input_delay"]], [1.0])
-    f.exitInitializationMode()
+    f, vr = opened(build, tmp_path, "jacobi", {"input_delay": 1.0})
     track = site.track()
     conv = WithDefects(build.kernel, build_defect_kernel(track, build.kernel, supports=True), [3 * track.spacing], 1)
     speed, outputs = 20.0, [vr["wheel[1].rail_displacement"], vr["wheel[1].rail_free_displacement"]]
@@ -274,21 +273,10 @@ def test_the_track_fmu_with_a_hanging_tie_under_a_jacobi_master(hanging_tie_fmu,
 def test_a_preloaded_wheel_on_a_hanging_tie_starts_settled(hanging_tie_fmu, tmp_path):
     """The static load has moved at preload_speed for long enough that the fixed force has
     settled too: the wheel carries on as it arrived."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-
     site, build = hanging_tie_fmu
-    md = read_model_description(str(build.path))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(build.path), str(tmp_path / "preloaded")),
-                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="preloaded")
-    f.instantiate()
-    f.setupExperiment(startTime=0.0)
-    f.enterInitializationMode()
     x0, v = 3 * 0.61 - 0.2, 20.0
-    f.setReal([vr["wheel[1].preload_force"], vr["preload_speed"], vr["wheel[1].position"], vr["wheel[1].force"]],
-              [1e5, v, x0, 1e5])
-    f.exitInitializationMode()
+    f, vr = opened(build, tmp_path, "preloaded", {"wheel[1].preload_force": 1e5, "preload_speed": v,
+                                                  "wheel[1].position": x0, "wheel[1].force": 1e5})
     u = [f.getReal([vr["wheel[1].rail_displacement"]])[0]]
     for n in range(20):
         f.setReal([vr["wheel[1].force"], vr["wheel[1].position"]], [1e5, x0 + v * (n + 0.5) * DT])
