@@ -291,9 +291,12 @@ class WithDefects:
         self.fixed = Convolution(defects, n_wheels, self.main.compiled, multirate=False)
         self.lags, self.levels, self.compiled = self.main.lags, self.main.levels, self.main.compiled
         # Each defect's table is read at its own receiver only: one sum per defect, for this
-        # step's fixed force and the next two's from the forces so far (rows of _fixed).
-        self._calls = [([x], [(f"defect_{k}", a) for a in range(3)]) for k, x in enumerate(self.positions)]
+        # step's fixed force and the next one's from the forces so far (rows of _fixed); the
+        # one after (row 2) only when asked for, as a Jacobi master's track asks.
+        self._calls = [([x], [(f"defect_{k}", 0), (f"defect_{k}", 1)]) for k, x in enumerate(self.positions)]
+        self._later = [([x], [(f"defect_{k}", 2)]) for k, x in enumerate(self.positions)]
         self._fixed = np.zeros((3, self.positions.size))
+        self._row_2 = False  # row 2 is that of the newest push
         self._u = np.zeros(n_wheels + self.positions.size)
         self._ahead = np.zeros_like(self._u)
         # A defect's own sleeper has tables of its own (the periodic ones are the baseline chain's).
@@ -307,19 +310,27 @@ class WithDefects:
         self.main.clear()
         self.fixed.clear()
         self._fixed[:] = 0.0
+        self._row_2 = True
 
     def _forces(self, forces, positions):
         """Record the wheels' forces; all forces and positions of the coming step."""
         f, x = np.asarray(forces, float), np.asarray(positions, float)
         self.fixed.push(f, x)
         for k, call in enumerate(self._calls):
-            self._fixed[:, k] = [row[0] for row in self.fixed.responses(*call)]
+            self._fixed[:2, k] = [row[0] for row in self.fixed.responses(*call)]
+        self._row_2 = False
         return np.concatenate([f, self._fixed[0]]), np.concatenate([x, self.positions])
 
     def fixed_forces(self, ahead: int = 0) -> np.ndarray:
         """The forces (N, downward, on the rail) at the defects over the newest step, or
         over the step `ahead` (1 or 2) steps later from the wheel forces so far."""
-        return self._fixed[ahead].copy()
+        return self._rows(ahead)[ahead].copy()
+
+    def _rows(self, ahead: int) -> np.ndarray:
+        if ahead == 2 and not self._row_2:
+            self._fixed[2] = [self.fixed.responses(*call)[0][0] for call in self._later]
+            self._row_2 = True
+        return self._fixed
 
     def push(self, forces, positions) -> None:
         self.main.push(*self._forces(forces, positions))
@@ -353,8 +364,8 @@ class WithDefects:
     def _coming(self, receivers, ahead: int, name: str = "displacement") -> np.ndarray:
         """What the fixed forces of the next `ahead` steps, as the forces so far make them,
         add to the `name` response `ahead` steps on."""
-        return sum(self.main.one_step(receivers, self._fixed[s], self.positions, ahead - s, name)
-                   for s in range(1, ahead + 1))
+        rows = self._rows(ahead)
+        return sum(self.main.one_step(receivers, rows[s], self.positions, ahead - s, name) for s in range(1, ahead + 1))
 
     def start(self, before, positions, displacement, free) -> None:
         x = np.asarray(positions, float)
