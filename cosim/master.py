@@ -78,23 +78,11 @@ class _Unit:
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.dir = extract(str(path))
         self.log = log
-
-        def logger(component, instance, status, category, message):
-            # fmpy's logger proxy keeps one callback for the whole process, the last one
-            # registered: the FMU is known by the instance name it gives, which is ours.
-            who = instance.decode(errors="replace") if isinstance(instance, bytes) else str(instance or name)
-            text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
-            self.log.append((who, status, text))
-
-        # Kept on the instance: the C side calls back into it for as long as the FMU lives.
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(self.callbacks))
+        _SINKS[name] = log
+        _register_logger()
         self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
                                modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.slave.instantiate(callbacks=self.callbacks, loggingOn=True)
+        self.slave.instantiate(callbacks=_CALLBACKS, loggingOn=True)
         self.started = False
 
     def vr(self, variable: str, causalities) -> int:
@@ -112,6 +100,37 @@ class _Unit:
             return f(*args)
         except Exception as error:
             raise RunError(f"FMU '{self.name}' failed in {what}: {error} ({_last_messages(self.log)})") from None
+
+
+# fmpy's logger proxy forwards the log of every FMU in the process to one callback, the last
+# one registered.  The master's lives as long as the process: a callback freed with its run
+# would be called by any later FMU that logs, ours or anyone's, and take the process down.
+# It gives each message to the log of the run whose FMU (by the instance name, which the
+# scenario gives) sent it, and prints the others.
+_SINKS: dict = {}
+
+
+def _logger(component, instance, status, category, message):
+    who = instance.decode(errors="replace") if isinstance(instance, bytes) else str(instance)
+    text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
+    sink = _SINKS.get(who)
+    if sink is None:
+        print(f"[{STATUS.get(status, 'ok' if status == 0 else 'warning')}] {who}: {text}")
+    else:
+        sink.append((who, status, text))
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_logger)
+_CALLBACKS = fmi2CallbackFunctions()
+_CALLBACKS.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+_CALLBACKS.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+
+
+def _register_logger() -> None:
+    """Make the master's logger the proxy's target again (another may have been registered
+    since); the proxy replaces the callbacks' logger with itself, so ours goes back first."""
+    _CALLBACKS.logger = _LOGGER
+    addLoggerProxy(byref(_CALLBACKS))
 
 
 class _Log:

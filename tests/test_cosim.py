@@ -350,3 +350,43 @@ def test_the_master_keeps_a_bounded_log_of_what_the_fmus_say():
     assert kept[:2] == ["track: message 0", "track: message 10"] and len(kept) == _Log.WARNINGS + 1
     assert kept[-1] == f"(and {3 * _Log.KEEP // 10 - _Log.WARNINGS} more warnings)"
     assert _last_messages(_Log()) == "no message"
+
+
+AFTER_A_RUN = """
+import gc, sys
+from pathlib import Path
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from cosim.coupling import vehicle_on_track, write_scenario
+from cosim.master import run
+from cosim.scenario import load_scenario
+
+track, vehicle, folder = map(Path, sys.argv[1:4])
+text = vehicle_on_track("short", track, vehicle, folder / "short", 40.0, 20.0, 1e-3)
+run(load_scenario(write_scenario(folder / "short.toml", text)), show_progress=False)
+gc.collect()  # the run's FMUs and whatever they registered are gone
+md = read_model_description(str(track))
+vr = {v.name: v.valueReference for v in md.modelVariables}
+f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(track), str(folder / "after")),
+              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="after")
+f.instantiate(loggingOn=True)  # fmpy's own callbacks, through its logger proxy
+f.setupExperiment(startTime=0.0)
+f.enterInitializationMode()
+f.setReal([vr["input_delay"]], [0.5])
+f.exitInitializationMode()  # logs the error
+print("alive", flush=True)
+"""
+
+
+def test_an_fmu_that_logs_after_a_run_does_not_take_the_process_down(fmus, tmp_path):
+    """fmpy forwards every FMU's log to the last callback registered with its proxy; a
+    master that registered one of its own and let it go with its run would leave the next
+    FMU that logs calling freed memory (this crashed the test suite once)."""
+    import subprocess
+    import sys
+
+    _, track, vehicle = fmus
+    done = subprocess.run([sys.executable, "-c", AFTER_A_RUN, str(track.path), str(vehicle), str(tmp_path)],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "input_delay = 0.5" in done.stdout and "alive" in done.stdout
