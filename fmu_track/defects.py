@@ -15,7 +15,7 @@ the wheel forces by a convolution of their own, with the kernel of -T G(x_M, x_s
 
 where q is the mean over a step of the response to a force held over a step (the mean,
 not the end value, because f is then held over the step as a force of the periodic
-kernels, which is exact to second order in the step).  The wheels' forces reach the
+kernels, which is accurate to second order in the step).  The wheels' forces reach the
 fixed forces within the same step (q at lag 0 is the mean over the step of a force
 that started at its beginning).  The periodic kernels then carry wheels and fixed forces
 alike; the time domain is checked against the exact Green's function of the defective
@@ -39,6 +39,9 @@ from .kernel import Kernel, _samples, hold_factor
 from .track import Track, greens
 
 FOLD = 4
+# Energy of the defects' own kernels beyond the periodic kernels' memory: a hanging tie on
+# Kingston site 1 leaves 8e-6.
+TAIL_LIMIT = 1e-3
 
 
 def baseline(track: Track) -> Track:
@@ -96,24 +99,30 @@ def build_defect_kernel(track: Track, kernel: Kernel, supports: bool = False) ->
     lo = int(defects.min() * kernel.phases.size - cells.max())
     hi = int(defects.max() * kernel.phases.size - cells.min())
     offsets = np.arange(lo, hi + 1) * step
-    tables = {}
+    tables, tail = {}, 0.0
     for name, (spectrum, factor) in spectra.items():
-        samples = _cut(spectrum, omega, dt, n, lags, factor)
+        samples, beyond = _cut(spectrum, omega, dt, n, lags, factor)
+        tail = max(tail, beyond)
         for k, m in enumerate(defects):
             table = np.zeros((1, offsets.size, lags))
             table[0, m * kernel.phases.size - cells - lo] = samples[k]  # at each source's offset
             tables[f"{name}_{k}"] = table
-    return Kernel(dt, step, np.zeros(1), offsets, tables, np.zeros((1, offsets.size)), kernel.tail_fraction,
-                  kernel.acausal_fraction)
+    if tail > TAIL_LIMIT:
+        raise ValueError(f"the defects' response holds {tail:.2g} of its energy beyond the {kernel.memory:.3f} s the "
+                         f"periodic kernels remember (the limit is {TAIL_LIMIT:g}): the overridden supports ring "
+                         "longer than the track; give them some damping")
+    return Kernel(dt, step, np.zeros(1), offsets, tables, np.zeros((1, offsets.size)), tail, kernel.acausal_fraction)
 
 
-def _cut(spectrum: np.ndarray, omega: np.ndarray, dt: float, n: int, lags: int, factor) -> np.ndarray:
+def _cut(spectrum: np.ndarray, omega: np.ndarray, dt: float, n: int, lags: int, factor) -> tuple[np.ndarray, float]:
     """Samples 1 .. lags of a spectrum (last axis) for a force held over one step, what is
     left beyond them put back over the last tenth as in the periodic kernels, so that they
-    sum to the static value."""
-    samples = _samples(spectrum, omega, dt, FOLD, n, factor)[..., 1:lags + 1]
+    sum to the static value; and the fraction of the energy after the load beyond them."""
+    full = _samples(spectrum, omega, dt, FOLD, n, factor)
+    energy = (full[..., 1:n // 2] ** 2).sum(axis=tuple(range(full.ndim - 1)))
+    samples = full[..., 1:lags + 1]
     static = (spectrum[..., 0] * np.atleast_1d(factor)[0]).real
     width = max(1, lags // 10)
     ramp = np.zeros(lags)
     ramp[lags - width:] = 1.0 / width
-    return samples + (static - samples.sum(axis=-1))[..., None] * ramp
+    return samples + (static - samples.sum(axis=-1))[..., None] * ramp, float(energy[lags:].sum() / energy.sum())

@@ -144,10 +144,20 @@ def test_a_hanging_tie_deflects_more_under_a_static_load(site_track):
     conv = WithDefects(kernel, defects, [0.0], 1)
     for _ in range(2 * kernel.lags + 2):  # the fixed force settles first, then the rail under it
         conv.push([1e5], [0.0])
+    assert defects.tail_fraction < 1e-4  # the fixed forces' kernels die away within the periodic ones' memory
     exact = 1e5 * greens(track, [0.0], [0.0], [0.0])[0, 0, 0].real
     periodic = 1e5 * greens(baseline(track), [0.0], [0.0], [0.0])[0, 0, 0].real
     assert exact > 1.2 * periodic
     assert abs(conv.response("displacement", [0.0])[0] / exact - 1) < 1e-6
+
+
+def test_a_defect_that_rings_longer_than_the_track_is_refused(site_track):
+    """A tie hanging on a soft, undamped pad: its sleeper rings after the periodic kernels
+    have forgotten the force."""
+    track = with_hanging_ties(site_track, [0], ballast_stiffness=7e3, ballast_damping=1.0, pad_stiffness=1e7,
+                              pad_damping=1.0)
+    with pytest.raises(ValueError, match=r"beyond the 0\.\d+ s the periodic kernels remember .* give them some damping"):
+        build_defect_kernel(track, build_kernel(site_track, DT, phases=8, reach=8.0))
 
 
 def test_defects_on_coupled_ground_are_refused():
