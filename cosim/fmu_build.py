@@ -174,6 +174,7 @@ def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sens
     start = time.perf_counter()
     kernel, _ = track_kernel(site, step, supports=bool(sensors.sleepers), reach=reach)
     defects = defect_kernel(site, kernel, sensors)
+    overridden = defect_supports(site.track())
     seconds = time.perf_counter() - start
     variables = track_variables(wheels, sensors, kernel.instantaneous_compliance, step, track_start, track_end,
                                 kernel.compliance_at_lag(2))
@@ -182,12 +183,12 @@ def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sens
     config = {
         "description": f"Track and subgrade of {site.name}: {site.description}. One rail, {wheels} wheels, "
                        f"kernels for a {step:g} s step (memory {kernel.memory:.3f} s)."
-                       + ("" if defects is None else f" Overridden supports {defect_supports(site.track()).tolist()} "
+                       + ("" if defects is None else f" Overridden supports {overridden.tolist()} "
                           "enter as fixed sources."),
         "wheels": wheels, "rail_points": list(sensors.rail_points), "sleepers": list(sensors.sleepers),
         "track_start": track_start, "track_end": track_end, "variables": variables,
         "multirate": convolution.multirate_plan(kernel),
-        "defects": [] if defects is None else (defect_supports(site.track()) * kernel.spacing).tolist(),
+        "defects": (overridden * kernel.spacing).tolist(),
     }
     files = {
         f"{model_id}_config.json": json.dumps(config, indent=1).encode(),

@@ -35,7 +35,7 @@ import dataclasses
 import numpy as np
 
 from .coupled_ground import coupling_band
-from .kernel import Kernel, _samples, hold_factor
+from .kernel import Kernel, _samples, hold_factor, restore_static
 from .track import Track, greens
 
 FOLD = 4
@@ -120,9 +120,5 @@ def _cut(spectrum: np.ndarray, omega: np.ndarray, dt: float, n: int, lags: int, 
     sum to the static value; and the fraction of the energy after the load beyond them."""
     full = _samples(spectrum, omega, dt, FOLD, n, factor)
     energy = (full[..., 1:n // 2] ** 2).sum(axis=tuple(range(full.ndim - 1)))
-    samples = full[..., 1:lags + 1]
     static = (spectrum[..., 0] * np.atleast_1d(factor)[0]).real
-    width = max(1, lags // 10)
-    ramp = np.zeros(lags)
-    ramp[lags - width:] = 1.0 / width
-    return samples + (static - samples.sum(axis=-1))[..., None] * ramp, float(energy[lags:].sum() / energy.sum())
+    return restore_static(full[..., 1:lags + 1], static), float(energy[lags:].sum() / energy.sum())

@@ -173,6 +173,16 @@ def _window(track: Track, dt: float, fold: int, tail_tolerance: float) -> int:
         n *= 2
 
 
+def restore_static(samples: np.ndarray, static: np.ndarray) -> np.ndarray:
+    """The samples (lags on the last axis) with what the cut left off put back smoothly over
+    their last tenth, so that they sum to `static`."""
+    lags = samples.shape[-1]
+    width = max(1, lags // 10)
+    ramp = np.zeros(lags)
+    ramp[lags - width:] = 1.0 / width
+    return samples + (static - samples.sum(axis=-1))[..., None] * ramp
+
+
 def _fill(raw: dict, static: np.ndarray, p: int, rows: np.ndarray, coupled: np.ndarray, low: np.ndarray,
           omega: np.ndarray, dt: float, fold: int, n: int, factors: dict) -> None:
     """Source position p's tables from its spectra (offsets, omega), the coupled ground's
@@ -227,7 +237,7 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
             factors["subgrade_force"] = ratios["subgrade_force"]
         raw = {name: np.empty((phases, offsets.size, n)) for name in names}
         static = np.empty((phases, offsets.size))
-        # Ground that couples the supports adds its correction below the table's band.
+        # Ground that couples the supports adds its correction below its coupled_band.
         low = np.flatnonzero(np.abs(omega) < coupling_band(track))
         coupled = coupled_correction(track, sources, sources[:, None] + offsets[None, :], omega[low])
         # Source positions in groups whose spectra fit SPECTRA_BYTES: one stretch serves a
@@ -270,13 +280,8 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
     tail += by_offset[np.r_[0:lo, hi:offsets.size]].sum() / total
     tables = {name: table[:, lo:hi] for name, table in tables.items()}
     static, offsets = static[:, lo:hi], offsets[lo:hi]
-    # Put the cut-off remainder back smoothly over the last tenth, so the displacement
-    # kernel sums to G(0) exactly and the others to their static values (a held force
-    # leaves everything at rest, and the subgrade carries the support's share of it).
-    ramp = np.zeros(lags)
-    width = max(1, lags // 10)
-    ramp[lags - width:] = 1.0 / width
+    # The displacement kernel sums to G(0) exactly and the others to their static values
+    # (a held force leaves everything at rest, and the subgrade carries the support's share).
     for name, table in tables.items():
-        target = static * np.real(np.atleast_1d(factors[name])[0])  # rates vanish at omega = 0
-        tables[name] = table + (target - table.sum(axis=2))[:, :, None] * ramp
+        tables[name] = restore_static(table, static * np.real(np.atleast_1d(factors[name])[0]))  # rates vanish at 0
     return Kernel(dt, d, sources, offsets, tables, static, float(tail), float(acausal))
