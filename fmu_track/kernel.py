@@ -46,7 +46,8 @@ from .track import Track, greens
 TAIL_TOLERANCE = 1e-5
 # Longest transform (samples) tried for the point kernels: 6.5 s at 1e-4 s.
 MAX_WINDOW = 2**16
-# The raw tables must fit in memory beside everything else.
+# The raw tables (the samples a kernel may keep, of every offset and source position) must
+# fit in memory beside everything else.
 MAX_BYTES = 4e9
 # Energy before the load (negative times) a kernel may drop.  The causal 2.5D Kingston
 # section leaves 1.7e-4 at the local level and 1.4e-3 coupled, which matter little; with
@@ -59,6 +60,8 @@ DEFAULT_REACH = 20.0
 FREQUENCY_CHUNK = 1024
 # The spectra of the source positions solved on one stretch may take this much memory.
 SPECTRA_BYTES = 1e9
+# The inverse transforms of one source position run in chunks of offsets of about this size.
+TRANSFORM_BYTES = 2.5e8
 
 
 # Kernel tables: rail displacement (m/N) and velocity (m/s/N) at any receiver, and, for
@@ -183,14 +186,23 @@ def restore_static(samples: np.ndarray, static: np.ndarray) -> np.ndarray:
     return samples + (static - samples.sum(axis=-1))[..., None] * ramp
 
 
-def _fill(raw: dict, static: np.ndarray, p: int, rows: np.ndarray, coupled: np.ndarray, low: np.ndarray,
-          omega: np.ndarray, dt: float, fold: int, n: int, factors: dict) -> None:
+def _fill(raw: dict, energy: np.ndarray, static: np.ndarray, p: int, rows: np.ndarray, coupled: np.ndarray,
+          low: np.ndarray, omega: np.ndarray, dt: float, fold: int, n: int, factors: dict) -> None:
     """Source position p's tables from its spectra (offsets, omega), the coupled ground's
-    correction added below its band."""
+    correction added below its band.  Only the leading samples a kernel may keep are
+    stored; the displacement's energy over the whole window goes into `energy`.  The
+    offsets go through the transform in chunks, so that its temporaries stay small."""
     rows[:, low] += coupled
-    for name, table in raw.items():
-        table[p] = _samples(rows, omega, dt, fold, n, factors[name])
     static[p] = rows[:, 0].real
+    keep = next(iter(raw.values())).shape[-1]
+    chunk = max(1, int(TRANSFORM_BYTES // (24 * n * fold)))
+    for i in range(0, rows.shape[0], chunk):
+        part = rows[i:i + chunk]
+        for name, table in raw.items():
+            samples = _samples(part, omega, dt, fold, n, factors[name])
+            if name == "displacement":
+                energy += np.einsum("im,im->m", samples, samples)
+            table[p, i:i + chunk] = samples[:, :keep]
 
 
 def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAULT_REACH, fold: int = 4,
@@ -223,7 +235,12 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
     names = RAIL_TABLES + (SUPPORT_TABLES if supports else ())
     n = _window(track, dt, fold, tail_tolerance)
     while True:
-        size = len(names) * phases * offsets.size * n * 8
+        # The transform is periodic: the response after the load is judged on the first
+        # half of the window, and the kept lags must end an eighth before its middle, so
+        # that what wraps around from beyond it stays negligible.  Only those samples are
+        # stored.
+        keep = n // 2 - n // 8 + 1
+        size = len(names) * phases * offsets.size * keep * 8
         if size > MAX_BYTES:
             raise ValueError(
                 f"the kernel tables would take {size / 1e9:.1f} GB ({n} samples of {dt} s, "
@@ -235,7 +252,8 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
             factors["sleeper_displacement"] = ratios["sleeper"]
             factors["sleeper_acceleration"] = -omega**2 * ratios["sleeper"]
             factors["subgrade_force"] = ratios["subgrade_force"]
-        raw = {name: np.empty((phases, offsets.size, n)) for name in names}
+        raw = {name: np.empty((phases, offsets.size, keep)) for name in names}
+        energy = np.zeros(n)
         static = np.empty((phases, offsets.size))
         # Ground that couples the supports adds its correction below its coupled_band.
         low = np.flatnonzero(np.abs(omega) < coupling_band(track))
@@ -251,18 +269,16 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
             columns = np.concatenate([greens(track, points * step, sources[members], omega[i:i + FREQUENCY_CHUNK])
                                       for i in range(0, omega.size, FREQUENCY_CHUNK)])  # (omega, points, members)
             for j, p in enumerate(members):
-                _fill(raw, static, p, columns[:, where[j], j].T, coupled[p], low, omega, dt, fold, n, factors)
+                _fill(raw, energy, static, p, columns[:, where[j], j].T, coupled[p], low, omega, dt, fold, n,
+                      factors)
             del columns
-        energy = (raw["displacement"] ** 2).sum(axis=(0, 1))
-        # Half the tolerance goes to the time cut, half to the offset cut.  The transform
-        # is periodic: the response after the load is judged on the first half of the
-        # window, and the kept lags must end an eighth before its middle, so that what
-        # wraps around from beyond it stays negligible.
+        # Half the tolerance goes to the time cut, half to the offset cut.
         lags = _lags(energy[:n // 2], tail_tolerance / 2)
         if 0 < lags <= n // 2 - n // 8:
             break
         if n >= MAX_WINDOW:
             raise ValueError(f"the track's impulse response does not decay within {n * dt:.2f} s")
+        del raw
         n *= 2
     total = energy.sum()
     tail = energy[lags + 1:n // 2].sum() / total
@@ -273,7 +289,7 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
             "the track model is not causal enough for the time domain (hysteretic damping too large?)")
     tables = {name: raw[name][:, :, 1:lags + 1] for name in names}
     # Offsets beyond which less than the tolerance of the energy lies are dropped.
-    by_offset = (tables["displacement"] ** 2).sum(axis=(0, 2))
+    by_offset = np.einsum("pim,pim->i", tables["displacement"], tables["displacement"])
     order = np.argsort(np.abs(offsets))
     kept = order[: _lags(by_offset[order], tail_tolerance / 2)]
     lo, hi = kept.min(), kept.max() + 1
