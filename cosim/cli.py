@@ -102,7 +102,8 @@ def cmd_deflection(args) -> None:
         payload["history"] = args.history
     text = (f"{train.name} at {kmh:g} km/h on {site.name}: peak downward rail deflection "
             f"{d.peak_deflection * 1e3:.3f} mm ({d.offset_from_axle:+.2f} m from axle {d.nearest_axle}, "
-            f"{d.position_in_bay:.3f} m after a support); Talbot {d.talbot * 1e3:.3f} mm"
+            f"{d.position_in_bay:.3f} m after a support); sleeper {d.peak_sleeper * 1e3:.3f} mm; "
+            f"Talbot {d.talbot * 1e3:.3f} mm"
             + (f"; histories in {args.history}" if args.history else ""))
     _emit(args, payload, text)
 

@@ -56,7 +56,8 @@ def receptance_table(site: Site, position: float, freqs_hz) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Deflection:
-    """Peak rail deflection under a train at one speed, with Talbot's value beside it."""
+    """Peak rail deflection under a train at one speed, with Talbot's value beside it and
+    the sleeper's peak displacement (what the Kingston accelerometers, on the ties, saw)."""
 
     speed: float  # m/s
     peak_deflection: float  # m, downward
@@ -64,6 +65,7 @@ class Deflection:
     nearest_axle: int
     offset_from_axle: float  # m, positive ahead of the axle
     talbot: float  # m
+    peak_sleeper: float  # m, downward
 
 
 def train_passage(site: Site, train: Train, speed: float):
@@ -78,7 +80,7 @@ def peak_deflection(site: Site, train: Train, speed: float, passage=None) -> Def
     talbot = talbot_deflection(site.rail.bending_stiffness, site.track().track_modulus(),
                                train.axle_positions(), train.wheel_loads(), speed)
     return Deflection(speed, peak["deflection"], peak["position_in_bay"], peak["nearest_axle"],
-                      peak["offset_from_axle"], talbot)
+                      peak["offset_from_axle"], talbot, passage.sleeper_peak())
 
 
 @dataclass(frozen=True)
@@ -113,9 +115,11 @@ def kernel_check(track, kernel, speed: float) -> KernelCheck:
 
 
 def write_history_csv(passage, path: Path) -> None:
-    """Deflection histories (mm): at a sleeper, at midspan, and under every axle."""
+    """Deflection histories (mm): of the rail at a sleeper and at midspan, of that sleeper,
+    and of the rail under every axle."""
     d = passage.spacing
-    columns = {"rail_at_sleeper_mm": passage.fixed_point(0.0), "rail_at_midspan_mm": passage.fixed_point(d / 2)}
+    columns = {"rail_at_sleeper_mm": passage.fixed_point(0.0), "rail_at_midspan_mm": passage.fixed_point(d / 2),
+               "sleeper_mm": passage.sleeper}
     for j in range(passage.axle_offsets.size):
         columns[f"under_axle_{j}_mm"] = passage.under_axle(j)
 
@@ -159,10 +163,12 @@ def write_sweep_csv(sweep: list[Deflection], path: Path) -> None:
     def write(tmp: Path):
         with open(tmp, "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["speed_kmh", "peak_deflection_mm", "talbot_mm", "position_in_bay_m", "nearest_axle", "offset_from_axle_m"])
+            w.writerow(["speed_kmh", "peak_deflection_mm", "talbot_mm", "position_in_bay_m", "nearest_axle",
+                        "offset_from_axle_m", "peak_sleeper_mm"])
             for d in sweep:
                 w.writerow([f"{ms_to_kmh(d.speed):.6g}", f"{d.peak_deflection * 1e3:.6g}", f"{d.talbot * 1e3:.6g}",
-                            f"{d.position_in_bay:.4g}", d.nearest_axle, f"{d.offset_from_axle:.4g}"])
+                            f"{d.position_in_bay:.4g}", d.nearest_axle, f"{d.offset_from_axle:.4g}",
+                            f"{d.peak_sleeper * 1e3:.6g}"])
     write_atomically(path, write)
 
 
@@ -204,6 +210,7 @@ def deflection_dict(d: Deflection) -> dict:
         "position_in_bay_m": d.position_in_bay,
         "nearest_axle": d.nearest_axle,
         "offset_from_axle_m": d.offset_from_axle,
+        "peak_sleeper_mm": d.peak_sleeper * 1e3,
     }
 
 

@@ -41,6 +41,8 @@ class MovingLoadResult:
 
     `deflection[i, k]` is u(bay_positions[i], time[k]) with the front axle at x = v t
     (so it passes support 0 at t = 0); the axles trail it by `axle_offsets`.
+    `sleeper[k]` is the displacement of the sleeper of support 0 at time[k] (every other
+    support's is the same, a bay's travel later): what an instrument on the tie records.
     """
 
     speed: float
@@ -50,6 +52,7 @@ class MovingLoadResult:
     deflection: np.ndarray
     axle_offsets: np.ndarray
     wheel_loads: np.ndarray
+    sleeper: np.ndarray
 
     def at(self, x: np.ndarray, t: np.ndarray) -> np.ndarray:
         """u(x, t) anywhere on the rail, by periodicity and linear interpolation."""
@@ -93,16 +96,7 @@ class MovingLoadResult:
     def peak(self) -> dict:
         """Largest downward deflection: value (m), where in the bay, when, near which axle."""
         i, k = np.unravel_index(np.argmax(self.deflection), self.deflection.shape)
-        t = self.time[k]
-        # Parabolic refinement over time of the sampled maximum.
-        value = self.deflection[i, k]
-        if 0 < k < self.time.size - 1:
-            ym, y0, yp = self.deflection[i, k - 1:k + 2]
-            denom = ym - 2 * y0 + yp
-            if denom < 0:
-                step = 0.5 * (ym - yp) / denom
-                value = y0 - 0.25 * (ym - yp) * step
-                t = t + step * (self.time[1] - self.time[0])
+        value, t = _refined_peak(self.time, self.deflection[i], k)
         x = self.bay_positions[i]
         axles = self.speed * t - self.axle_offsets
         j = int(np.argmin(np.abs(axles - x)))
@@ -113,6 +107,24 @@ class MovingLoadResult:
             "nearest_axle": j,
             "offset_from_axle": float(x - axles[j]),
         }
+
+
+    def sleeper_peak(self) -> float:
+        """Largest downward sleeper displacement (m)."""
+        return _refined_peak(self.time, self.sleeper, int(np.argmax(self.sleeper)))[0]
+
+
+def _refined_peak(time: np.ndarray, history: np.ndarray, k: int) -> tuple[float, float]:
+    """The maximum of a sampled history near sample k and its time, by a parabola."""
+    value, t = float(history[k]), float(time[k])
+    if 0 < k < time.size - 1:
+        ym, y0, yp = history[k - 1:k + 2]
+        denom = ym - 2 * y0 + yp
+        if denom < 0:
+            step = 0.5 * (ym - yp) / denom
+            value = float(y0 - 0.25 * (ym - yp) * step)
+            t = t + step * (time[1] - time[0])
+    return value, t
 
 
 def unit_load_spectrum(track: Track, x: np.ndarray, omega: np.ndarray, speed: float) -> np.ndarray:
@@ -197,4 +209,8 @@ def moving_loads(track: Track, axle_offsets, wheel_loads, speed: float, bay_poin
                 break
         previous = (time, field)
         tail *= 2
-    return MovingLoadResult(speed, d, time, positions, field, offsets, loads)
+    # At frequency omega the supports move as the Bloch wave of omega / v (as in
+    # unit_load_spectrum), and each sleeper follows its rail seat by the chain's ratio.
+    ratio = track.support.responses(omega, omega / speed)["sleeper"]
+    sleeper = time_from_spectrum(spec[0] * ratio, dt).real  # positions[0] = 0 is support 0
+    return MovingLoadResult(speed, d, time, positions, field, offsets, loads, sleeper)

@@ -31,3 +31,7 @@ def test_the_calibration_grid_replaces_pad_and_ballast_on_both_sites():
     grid = pad_ballast_grid("kingston-site1", "kingston-site2", pads=[100e6, 350e6], ballasts=[50e6])
     assert [g["pad_mn_per_m"] for g in grid] == [100, 350]
     assert all(g["largest_error_percent"] >= g["mean_error_percent"] > 0 for g in grid)
+    assert all(g["tie_largest_error_percent"] >= g["tie_mean_error_percent"] > 0 for g in grid)
+    # The ties move less than the rail, by the pads' compression.
+    assert all(0.8 * p["ours_mm"] < p["tie_mm"] < p["ours_mm"] for p in packaged)
+

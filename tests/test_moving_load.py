@@ -113,3 +113,45 @@ def test_talbot_factor_and_single_wheel_formula():
     beta = (u / (4 * ei)) ** 0.25
     two = talbot_deflection(ei, u, [0.0, 1.0], [p, p], 5 * MPH)
     assert abs(two - y * (1 + np.exp(-beta) * (np.cos(beta) + np.sin(beta)))) < 1e-12
+
+
+def test_the_sleeper_follows_its_rail_seat_as_the_support_chain_does():
+    """The sleeper history of the moving-load solution against the support chain's own
+    equations of motion (pad, sleeper, ballast, ballast mass on the subgrade spring),
+    integrated in time under the history of the rail seat: an independent route from the
+    rail to the tie, where the Kingston accelerometers were."""
+    from scipy.integrate import solve_ivp
+    from scipy.interpolate import CubicSpline
+
+    site = load_site("kingston-site1")
+    s = site.support
+    speed = 50.0
+    result = moving_loads(site.track(), [0.0, 2.849], [1.1e5, 1.1e5], speed)
+    rail = CubicSpline(result.time, result.deflection[0])
+    velocity = rail.derivative()
+    ks, cs = s.subgrade.stiffness, s.subgrade.damping
+
+    def chain(t, y):
+        us, ub, vs, vb = y
+        pad = s.pad_stiffness * (rail(t) - us) + s.pad_damping * (velocity(t) - vs)
+        ballast = s.ballast_stiffness * (us - ub) + s.ballast_damping * (vs - vb)
+        return [vs, vb, (pad - ballast) / s.sleeper_mass, (ballast - ks * ub - cs * vb) / s.ballast_mass]
+
+    sol = solve_ivp(chain, (result.time[0], result.time[-1]), [0.0] * 4, t_eval=result.time, method="Radau",
+                    rtol=1e-9, atol=1e-15, max_step=(result.time[1] - result.time[0]) * 4)
+    peak = result.sleeper.max()
+    assert np.abs(sol.y[0] - result.sleeper).max() < 1e-4 * peak
+    # The pad's compression under the bogie, which the rail's deflection includes and the tie's does not.
+    assert 0.05 < 1 - peak / result.deflection[0].max() < 0.3
+    assert abs(result.sleeper_peak() / peak - 1) < 1e-3
+
+
+def test_a_slow_train_compresses_the_pad_by_the_support_force():
+    """Quasi-static: the sleeper is the rail seat less the pad's compression, the support
+    force over the pad stiffness, with the support force k_support u (springs in series)."""
+    site = load_site("kingston-site1")
+    s = site.support
+    result = moving_loads(site.track(), [0.0], [1e5], 2.0)
+    rail = result.deflection[0]
+    expected = rail * (1 - s.static_stiffness() / s.pad_stiffness)
+    assert np.abs(result.sleeper - expected).max() < 2e-3 * expected.max()
