@@ -66,8 +66,47 @@ def coupled_correction(track: Track, sources, receivers, omega) -> np.ndarray:
     return out
 
 
-def _cells(track: Track, omega: float, kappa: np.ndarray, sources: np.ndarray, places: np.ndarray) -> np.ndarray:
-    """The correction for each source, receiver place in its cell and cell m (by FFT index)."""
+def coupled_support_correction(track: Track, sources, supports, omega, names) -> dict:
+    """What the coupling adds to the responses of the supports at the receivers, beyond
+    their local chain's ratio times the coupled rail displacement there: for each name of
+    SupportChain.responses ("sleeper", "subgrade_force", ...) an array (len(sources),
+    supports.shape[1], len(omega)), per newton at each source, for the supports numbered
+    `supports` (len(sources), n; support m at x = m d).
+
+    Under the Bloch load of kappa the rail at support m moves as e^{-i kappa m d} S(-x_s) /
+    (1 + K_c S0) and the support follows with the coupled chain's ratio R_c(kappa); the
+    tables take R_l times the rail, so the correction is
+
+        (d / 2 pi) int (R_c - R_l) S(-x_s) e^{-i kappa m d} / (1 + K_c S0) d kappa.
+    """
+    sources = np.atleast_1d(np.asarray(sources, float))
+    supports = np.asarray(supports, int).reshape(sources.size, -1)
+    omega = np.atleast_1d(np.asarray(omega, float))
+    out = {name: np.zeros((sources.size, supports.shape[1], omega.size), dtype=complex) for name in names}
+    sub = track.support.subgrade
+    if not getattr(sub, "coupled", False):
+        return out
+    d = track.spacing
+    m = supports % KAPPAS
+    kappa = 2 * np.pi * (np.arange(KAPPAS) + 0.5) / (KAPPAS * d)
+    chain = track.support
+    rows = np.arange(sources.size)[:, None]
+    for k, w in enumerate(omega):
+        if abs(w) >= sub.coupled_band:
+            continue
+        s0, lattice = _rail_lattice(track, w, kappa)
+        at_sources = lattice(-sources)  # (kappa, sources)
+        local = chain.responses(np.array([w]))
+        coupled = chain.responses(np.full(kappa.size, w), kappa)
+        k_coupled = coupled["rail_seat_force"]  # the support's dynamic stiffness
+        for name in names:
+            f = ((coupled[name] - local[name][0]) / (1 + k_coupled * s0))[None, :] * at_sources.T
+            out[name][:, :, k] = _over_cells(f)[rows, m]
+    return out
+
+
+def _rail_lattice(track: Track, omega: float, kappa: np.ndarray):
+    """S(0) for each kappa, and the function y -> S(y) (kappa, len(y))."""
     rail, d = track.rail, track.spacing
     ei = rail.complex_bending_stiffness(np.array([omega]))[0]
     n = np.arange(-HARMONICS, HARMONICS + 1)
@@ -79,12 +118,24 @@ def _cells(track: Track, omega: float, kappa: np.ndarray, sources: np.ndarray, p
     def lattice(y):  # S(y) for each kappa (rows) and y (columns)
         return np.einsum("kn,knj->kj", inv_p, np.exp(-1j * xi[:, :, None] * y[None, None, :])) / d
 
+    return s0, lattice
+
+
+def _over_cells(f: np.ndarray) -> np.ndarray:
+    """(d / 2 pi) int f e^{-i kappa m d} d kappa for every cell m (by FFT index) from f on
+    the kappa grid (last axis): (1 / N) sum_j f_j e^{-i kappa_j m d}, kappa_j = 2 pi (j +
+    1/2) / (N d)."""
+    cells = np.fft.fftfreq(KAPPAS, 1.0 / KAPPAS)
+    return np.fft.fft(f, axis=-1) / KAPPAS * np.exp(-1j * np.pi * cells / KAPPAS)
+
+
+def _cells(track: Track, omega: float, kappa: np.ndarray, sources: np.ndarray, places: np.ndarray) -> np.ndarray:
+    """The correction for each source, receiver place in its cell and cell m (by FFT index)."""
+    s0, lattice = _rail_lattice(track, omega, kappa)
     at_sources, at_places = lattice(-sources), lattice(places)
     chain = track.support
     k_local = chain.stiffness(np.array([omega]))[0]
     k_coupled = chain.stiffness(np.full(kappa.size, omega), kappa)
     weight = (k_coupled - k_local) / ((1 + k_coupled * s0) * (1 + k_local * s0))
     f = weight[None, None, :] * at_sources.T[:, None, :] * at_places.T[None, :, :]  # (src, place, kappa)
-    # -(d / 2 pi) * (2 pi / (N d)) sum_j f_j e^{-i kappa_j m d}, kappa_j = 2 pi (j + 1/2) / (N d)
-    cells = np.fft.fftfreq(KAPPAS, 1.0 / KAPPAS)
-    return -np.fft.fft(f, axis=-1) / KAPPAS * np.exp(-1j * np.pi * cells / KAPPAS)[None, None, :]
+    return -_over_cells(f)

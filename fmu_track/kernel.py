@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .coupled_ground import coupled_correction, coupling_band
+from .coupled_ground import coupled_correction, coupled_support_correction, coupling_band
 from .track import Track, greens
 
 # 1e-3 leaves the contact force under a harmonic roughness 1.4 % low at 20 Hz on Kingston
@@ -79,7 +79,8 @@ class Kernel:
     source, m) at lag m = 1 .. lags, for a unit force held over one step at a source
     `phases[p]` past a sleeper.  `static[p, i]` is the rail's G(0) at that offset, which
     `tables["displacement"]` sums to.  The support tables hold where the receiver is a
-    support, offsets[i] + phases[p] a multiple of the spacing.
+    support, offsets[i] + phases[p] a multiple of the spacing; elsewhere they repeat the
+    nearest support's entry (see _nearest_support).
     """
 
     dt: float
@@ -186,23 +187,51 @@ def restore_static(samples: np.ndarray, static: np.ndarray) -> np.ndarray:
     return samples + (static - samples.sum(axis=-1))[..., None] * ramp
 
 
-def _fill(raw: dict, energy: np.ndarray, static: np.ndarray, p: int, rows: np.ndarray, coupled: np.ndarray,
-          low: np.ndarray, omega: np.ndarray, dt: float, fold: int, n: int, factors: dict) -> None:
-    """Source position p's tables from its spectra (offsets, omega), the coupled ground's
-    correction added below its band.  Only the leading samples a kernel may keep are
-    stored; the displacement's energy over the whole window goes into `energy`.  The
+def _fill(raw: dict, energy: np.ndarray, statics: dict, p: int, rows: np.ndarray, coupled: np.ndarray,
+          low: np.ndarray, omega: np.ndarray, dt: float, fold: int, n: int, factors: dict, extra: dict) -> None:
+    """Source position p's tables from its rail spectra (offsets, omega): the coupled
+    ground's correction added below its band, each table's factor applied, and `extra`
+    added to a table's rows (name: (rows, spectra over omega[low])).  Only the leading
+    samples a kernel may keep are stored, and each table's value at omega = 0 goes into
+    `statics`; the displacement's energy over the whole window goes into `energy`.  The
     offsets go through the transform in chunks, so that its temporaries stay small."""
     rows[:, low] += coupled
-    static[p] = rows[:, 0].real
     keep = next(iter(raw.values())).shape[-1]
     chunk = max(1, int(TRANSFORM_BYTES // (24 * n * fold)))
     for i in range(0, rows.shape[0], chunk):
         part = rows[i:i + chunk]
         for name, table in raw.items():
-            samples = _samples(part, omega, dt, fold, n, factors[name])
+            spectra = part * factors[name]
+            if name in extra:
+                at, values = extra[name]
+                inside = (at >= i) & (at < i + chunk)
+                spectra[np.ix_(at[inside] - i, low)] += values[inside]
+            statics[name][p, i:i + chunk] = spectra[:, 0].real
+            samples = _samples(spectra, omega, dt, fold, n, 1.0)
             if name == "displacement":
                 energy += np.einsum("im,im->m", samples, samples)
             table[p, i:i + chunk] = samples[:, :keep]
+
+
+def _support_extra(track: Track, sources: np.ndarray, offsets: np.ndarray, omega: np.ndarray) -> list[dict]:
+    """Per source position, what ground that couples the supports adds to the support
+    tables at the offsets where the receiver is a support (coupled_support_correction):
+    {table name: (offset indices, spectra over omega)}."""
+    d = track.spacing
+    position = (sources[:, None] + offsets[None, :]) / d
+    at = [np.flatnonzero(np.abs(row - np.round(row)) < 1e-9) for row in position]
+    width = max(a.size for a in at)
+    # One call for all source positions (the coupled impedances are shared): rows padded
+    # with their last support, and the padding dropped after.
+    numbers = np.array([np.round(position[p, np.pad(a, (0, width - a.size), mode="edge")]) for p, a in enumerate(at)],
+                       dtype=int)
+    corr = coupled_support_correction(track, sources, numbers, omega, ("sleeper", "subgrade_force"))
+    extra = []
+    for p, a in enumerate(at):
+        sleeper, force = corr["sleeper"][p, :a.size], corr["subgrade_force"][p, :a.size]
+        extra.append({"sleeper_displacement": (a, sleeper), "sleeper_acceleration": (a, -omega**2 * sleeper),
+                      "subgrade_force": (a, force)})
+    return extra
 
 
 def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAULT_REACH, fold: int = 4,
@@ -254,10 +283,12 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
             factors["subgrade_force"] = ratios["subgrade_force"]
         raw = {name: np.empty((phases, offsets.size, keep)) for name in names}
         energy = np.zeros(n)
-        static = np.empty((phases, offsets.size))
-        # Ground that couples the supports adds its correction below its coupled_band.
+        statics = {name: np.empty((phases, offsets.size)) for name in names}
+        # Ground that couples the supports adds its correction below its coupled_band, to
+        # the rail and, beyond their local chain's ratio, to the supports.
         low = np.flatnonzero(np.abs(omega) < coupling_band(track))
         coupled = coupled_correction(track, sources, sources[:, None] + offsets[None, :], omega[low])
+        extra = _support_extra(track, sources, offsets, omega[low]) if supports and low.size else [{}] * phases
         # Source positions in groups whose spectra fit SPECTRA_BYTES: one stretch serves a
         # group, its elements and banded factorisations shared.
         group = int(max(1, min(phases, SPECTRA_BYTES // (16 * offsets.size * omega.size))))
@@ -269,8 +300,8 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
             columns = np.concatenate([greens(track, points * step, sources[members], omega[i:i + FREQUENCY_CHUNK])
                                       for i in range(0, omega.size, FREQUENCY_CHUNK)])  # (omega, points, members)
             for j, p in enumerate(members):
-                _fill(raw, energy, static, p, columns[:, where[j], j].T, coupled[p], low, omega, dt, fold, n,
-                      factors)
+                _fill(raw, energy, statics, p, columns[:, where[j], j].T, coupled[p], low, omega, dt, fold, n,
+                      factors, extra[p])
             del columns
         # Half the tolerance goes to the time cut, half to the offset cut.
         lags = _lags(energy[:n // 2], tail_tolerance / 2)
@@ -295,9 +326,27 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
     lo, hi = kept.min(), kept.max() + 1
     tail += by_offset[np.r_[0:lo, hi:offsets.size]].sum() / total
     tables = {name: table[:, lo:hi] for name, table in tables.items()}
-    static, offsets = static[:, lo:hi], offsets[lo:hi]
+    statics = {name: value[:, lo:hi] for name, value in statics.items()}
+    static, offsets = statics["displacement"], offsets[lo:hi]
     # The displacement kernel sums to G(0) exactly and the others to their static values
     # (a held force leaves everything at rest, and the subgrade carries the support's share).
     for name, table in tables.items():
-        tables[name] = restore_static(table, static * np.real(np.atleast_1d(factors[name])[0]))  # rates vanish at 0
+        tables[name] = restore_static(table, statics[name])  # rates vanish at 0
+    for name in names[len(RAIL_TABLES):]:
+        tables[name] = _nearest_support(tables[name], sources, offsets, step)
     return Kernel(dt, d, sources, offsets, tables, static, float(tail), float(acausal))
+
+
+def _nearest_support(table: np.ndarray, sources: np.ndarray, offsets: np.ndarray, step: float) -> np.ndarray:
+    """A support table whose entries with the receiver off a support hold those of the
+    support nearest it, with the same source position.  A receiver at a support between
+    two grid sources is interpolated from four entries, two of them off a support: with
+    these values the interpolation is linear in the source position between the two that
+    are at the support (the entries off a support would otherwise carry the local chain's
+    ratio at a point of the rail, without the coupled ground's correction)."""
+    phases = sources.size
+    cell = np.rint((sources[:, None] + offsets[None, :]) / step).astype(int)  # the receiver, in grid steps
+    r = cell % phases
+    shift = np.where(r <= phases // 2, -r, phases - r)  # offset steps to the nearest support
+    column = np.clip(np.arange(offsets.size)[None, :] + shift, 0, offsets.size - 1)
+    return table[np.arange(phases)[:, None], column]

@@ -128,7 +128,10 @@ def test_deflection_history_csv(tmp_path, capsys):
     assert code == 0
     payload = json.loads(out)
     rows = list(csv.DictReader(path.open()))
-    assert len(rows[0]) == 2 + 1 + 32  # time, sleeper, midspan, 32 axles
+    assert len(rows[0]) == 1 + 3 + 32  # time; rail at a sleeper and at midspan, that sleeper; 32 axles
+    sleeper = max(float(r["sleeper_mm"]) for r in rows)
+    assert sleeper <= payload["peak_sleeper_mm"] * (1 + 1e-6)
+    assert sleeper >= payload["peak_sleeper_mm"] * 0.999
     under = max(max(float(r[f"under_axle_{j}_mm"]) for r in rows) for j in range(32))
     # The peak over the bay points bounds the interpolated under-axle histories.
     assert under <= payload["peak_deflection_mm"] * (1 + 1e-3)

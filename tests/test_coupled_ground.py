@@ -81,6 +81,51 @@ def test_the_cells_by_fft_equal_the_correction_summed_directly():
     assert np.all(coupled_correction(track, sources, receivers, [2 * np.pi * 30.0]) == 0)
 
 
+class _BandLimitedLattice(_LatticeGround):
+    """The lattice ground with its coupling fading smoothly into the local ground between
+    20 Hz and its band (26 Hz), as the 2.5D ground does: the kernels take the coupling
+    below the band only."""
+
+    def impedance(self, omega, xi=None):
+        omega = np.asarray(omega, float)
+        local = super().impedance(omega)
+        if xi is None:
+            return local
+        s = np.clip((np.abs(omega) - self.table.omega_max) / (self.table.band - self.table.omega_max), 0.0, 1.0)
+        return local + (1 - s * s * (3 - 2 * s)) * (super().impedance(omega, xi) - local)
+
+
+def test_the_sleepers_on_ground_that_couples_them_follow_the_moving_load():
+    """The kernels' sleeper and subgrade-force tables on ground that couples the supports,
+    at a support under a constant load moving at 30 m/s, against the moving-load
+    solution's sleeper (exact: the chain's ratio on the Bloch wave of each frequency).
+    Measured 0.47 % of the peak; a support's own chain ratio times the rail's motion,
+    what the tables held before, is 1.5 % off (on Kingston site 1, 10 %: the slow test)."""
+    from fmu_track.convolution import Convolution
+    from fmu_track.kernel import build_kernel
+    from fmu_track.moving_load import moving_loads
+
+    base = load_site("kingston-site1").track()
+    track = dataclasses.replace(base, support=dataclasses.replace(base.support, subgrade=_BandLimitedLattice()))
+    dt, speed, d = 1e-3, 30.0, base.spacing
+    kernel = build_kernel(track, dt, reach=10.0, supports=True)
+    support = 60 * d  # passed at 1.22 s, after the kernel's memory and reach have filled
+    conv = Convolution(kernel, 1)
+    steps = int((support + 10.0) / (speed * dt))
+    t = (np.arange(steps) + 1) * dt
+    sleeper, force = np.empty(steps), np.empty(steps)
+    for n in range(steps):
+        conv.push([1.0], [speed * (n + 0.5) * dt])
+        sleeper[n], force[n] = (r[0] for r in conv.responses([support], [("sleeper_displacement", 0),
+                                                                          ("subgrade_force", 0)]))
+    ref = moving_loads(track, [0.0], [1.0], speed)
+    want = np.interp(t - support / speed, ref.time, ref.sleeper)
+    assert np.abs(sleeper - want).max() < 0.01 * want.max()
+    # Over the passage the ground under one support takes an impulse of d / v: by
+    # periodicity, the supports' forces add up to the load.
+    assert abs(force.sum() * dt * speed / d - 1) < 1e-3
+
+
 @pytest.mark.slow
 def test_the_coupled_soft_section_follows_the_moving_load_and_carries_its_rayleigh_wave():
     """Kingston site 1 over its swamp, coupled level, causal damping, kernels for 1e-3 s
@@ -109,3 +154,38 @@ def test_the_coupled_soft_section_follows_the_moving_load_and_carries_its_raylei
     sweep = {v: moving_loads(track, [0.0], [1e5], v).deflection.max() for v in (70.0, 95.0, 100.0, 105.0, 110.0)}
     critical = max(sweep, key=sweep.get)
     assert 95.0 <= critical <= 105.0 and sweep[critical] > 1.3 * sweep[70.0]
+
+
+@pytest.mark.slow
+def test_the_sleeper_and_subgrade_force_sensors_of_the_coupled_soft_section():
+    """Kingston site 1 over its swamp, coupled level, kernels with the support tables for
+    1e-3 s: at a support under a constant load moving at 30 m/s, the sleeper's peak
+    against the moving-load solution's, and the ground's impulse under that support
+    against d / v (measured: peak -0.09 %, impulse -3e-5).  With the local chain's ratio
+    (the tables before the tenth session) the sleeper was 10 % off over the passage and the
+    ground's impulse nearly three times too large: the local ground under one support is far
+    stiffer than the coupled one.  Over the history the sleeper departs by up to 3.8 % of
+    its peak, 0.1 to 0.3 s before the load arrives, where the rail at the support departs
+    by 3.2 % too (the rail under the load keeps within 0.3 %): the fixed receiver, not the
+    sleeper tables."""
+    from fmu_track.convolution import Convolution
+    from fmu_track.kernel import build_kernel
+    from fmu_track.moving_load import moving_loads
+
+    track = load_site("kingston-site1-fem25d").track()
+    dt, speed, d = 1e-3, 30.0, track.spacing
+    kernel = build_kernel(track, dt, supports=True)
+    support = 60 * d
+    conv = Convolution(kernel, 1)
+    steps = int((support + 40.0) / (speed * dt))
+    t = (np.arange(steps) + 1) * dt
+    sleeper, force = np.empty(steps), np.empty(steps)
+    for n in range(steps):
+        conv.push([1.0], [speed * (n + 0.5) * dt])
+        sleeper[n], force[n] = (r[0] for r in conv.responses([support], [("sleeper_displacement", 0),
+                                                                          ("subgrade_force", 0)]))
+    ref = moving_loads(track, [0.0], [1.0], speed)
+    want = np.interp(t - support / speed, ref.time, ref.sleeper)
+    assert abs(sleeper.max() / want.max() - 1) < 0.01
+    assert np.abs(sleeper - want).max() < 0.05 * want.max()
+    assert abs(force.sum() * dt * speed / d - 1) < 1e-3
