@@ -55,7 +55,10 @@ def track_kernel(site: Site, step: float, supports: bool, cache: Path = CACHE,
     baseline (the defects enter as fixed sources, :func:`defect_kernel`)."""
     track = baseline(site.track())
     # v2: kernels carry ground that couples the supports, and judge the tail after the load.
-    key = _digest("kernel-v3", track, step, supports, *(() if reach == DEFAULT_REACH else (reach,)))
+    # v4, the support tables only: the coupled chain's ratio, and the nearest support's
+    # entries off the supports (the rail's tables are as in v3).
+    version = "kernel-v4" if supports else "kernel-v3"
+    key = _digest(version, track, step, supports, *(() if reach == DEFAULT_REACH else (reach,)))
     path = Path(cache) / f"kernel-{key}.npz"
     if path.exists():
         try:
