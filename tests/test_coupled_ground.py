@@ -95,23 +95,16 @@ class _BandLimitedLattice(_LatticeGround):
         return local + (1 - s * s * (3 - 2 * s)) * (super().impedance(omega, xi) - local)
 
 
-def test_the_sleepers_on_ground_that_couples_them_follow_the_moving_load():
-    """The kernels' sleeper and subgrade-force tables on ground that couples the supports,
-    at a support under a constant load moving at 30 m/s, against the moving-load
-    solution's sleeper (exact: the chain's ratio on the Bloch wave of each frequency).
-    Measured 0.47 % of the peak; a support's own chain ratio times the rail's motion,
-    what the tables held before, is 1.5 % off (on Kingston site 1, 10 %: the slow test)."""
+def _support_passage(track, kernel, support: float, speed: float, after: float):
+    """A unit load from x = 0 at `speed` over the kernels until `after` m past the support
+    at `support` m: the kernels' sleeper displacement and subgrade force there at the end of
+    each step, and the moving-load solution's sleeper displacement at the same times."""
     from fmu_track.convolution import Convolution
-    from fmu_track.kernel import build_kernel
     from fmu_track.moving_load import moving_loads
 
-    base = load_site("kingston-site1").track()
-    track = dataclasses.replace(base, support=dataclasses.replace(base.support, subgrade=_BandLimitedLattice()))
-    dt, speed, d = 1e-3, 30.0, base.spacing
-    kernel = build_kernel(track, dt, reach=10.0, supports=True)
-    support = 60 * d  # passed at 1.22 s, after the kernel's memory and reach have filled
+    dt = kernel.dt
     conv = Convolution(kernel, 1)
-    steps = int((support + 10.0) / (speed * dt))
+    steps = int((support + after) / (speed * dt))
     t = (np.arange(steps) + 1) * dt
     sleeper, force = np.empty(steps), np.empty(steps)
     for n in range(steps):
@@ -119,7 +112,23 @@ def test_the_sleepers_on_ground_that_couples_them_follow_the_moving_load():
         sleeper[n], force[n] = (r[0] for r in conv.responses([support], [("sleeper_displacement", 0),
                                                                           ("subgrade_force", 0)]))
     ref = moving_loads(track, [0.0], [1.0], speed)
-    want = np.interp(t - support / speed, ref.time, ref.sleeper)
+    return sleeper, force, np.interp(t - support / speed, ref.time, ref.sleeper)
+
+
+def test_the_sleepers_on_ground_that_couples_them_follow_the_moving_load():
+    """The kernels' sleeper and subgrade-force tables on ground that couples the supports,
+    at a support under a constant load moving at 30 m/s, against the moving-load
+    solution's sleeper (exact: the chain's ratio on the Bloch wave of each frequency).
+    Measured 0.47 % of the peak; a support's own chain ratio times the rail's motion,
+    what the tables held before, is 1.5 % off (on Kingston site 1, 10 %: the slow test)."""
+    from fmu_track.kernel import build_kernel
+
+    base = load_site("kingston-site1").track()
+    track = dataclasses.replace(base, support=dataclasses.replace(base.support, subgrade=_BandLimitedLattice()))
+    dt, speed, d = 1e-3, 30.0, base.spacing
+    kernel = build_kernel(track, dt, reach=10.0, supports=True)
+    support = 60 * d  # passed at 1.22 s, after the kernel's memory and reach have filled
+    sleeper, force, want = _support_passage(track, kernel, support, speed, 10.0)
     assert np.abs(sleeper - want).max() < 0.01 * want.max()
     # Over the passage the ground under one support takes an impulse of d / v: by
     # periodicity, the supports' forces add up to the load.
@@ -168,24 +177,13 @@ def test_the_sleeper_and_subgrade_force_sensors_of_the_coupled_soft_section():
     its peak, 0.1 to 0.3 s before the load arrives, where the rail at the support departs
     by 3.2 % too (the rail under the load keeps within 0.3 %): the fixed receiver, not the
     sleeper tables."""
-    from fmu_track.convolution import Convolution
     from fmu_track.kernel import build_kernel
-    from fmu_track.moving_load import moving_loads
 
     track = load_site("kingston-site1-fem25d").track()
     dt, speed, d = 1e-3, 30.0, track.spacing
     kernel = build_kernel(track, dt, supports=True)
     support = 60 * d
-    conv = Convolution(kernel, 1)
-    steps = int((support + 40.0) / (speed * dt))
-    t = (np.arange(steps) + 1) * dt
-    sleeper, force = np.empty(steps), np.empty(steps)
-    for n in range(steps):
-        conv.push([1.0], [speed * (n + 0.5) * dt])
-        sleeper[n], force[n] = (r[0] for r in conv.responses([support], [("sleeper_displacement", 0),
-                                                                          ("subgrade_force", 0)]))
-    ref = moving_loads(track, [0.0], [1.0], speed)
-    want = np.interp(t - support / speed, ref.time, ref.sleeper)
+    sleeper, force, want = _support_passage(track, kernel, support, speed, 40.0)
     assert abs(sleeper.max() / want.max() - 1) < 0.01
     assert np.abs(sleeper - want).max() < 0.05 * want.max()
     assert abs(force.sum() * dt * speed / d - 1) < 1e-3
