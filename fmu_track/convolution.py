@@ -55,7 +55,7 @@ class Convolution:
     """
 
     def __init__(self, kernel, n_sources: int, compiled: bool | None = None, multirate: bool | None = None,
-                 plan: dict | None = None):
+                 plan: dict | None = None, receivers: int | None = None):
         if compiled and numba is None:
             raise ImportError("the compiled convolution needs numba (pip install numba)")
         self.kernel = kernel
@@ -82,10 +82,14 @@ class Convolution:
         self._lo, self._inv_step = float(kernel.offsets[0]), kernel.phases.size / kernel.spacing
         self._wanted = {}  # (table, steps ahead) lists seen, as the loops' index arrays
         # State of advance(): the last two positions, and whether (flag, then where) the
-        # last free displacement was computed, and its value.
-        self._past = np.zeros((2, n_sources))
-        self._free_state = np.zeros(1 + n_sources)
-        self._free = np.zeros(n_sources)
+        # last free displacement was computed, and its value.  advance() answers at the
+        # first `receivers` sources only (the wheels; fixed sources need no answer).
+        self._receivers = n_sources if receivers is None else int(receivers)
+        if not 0 < self._receivers <= n_sources:
+            raise ValueError(f"receivers = {receivers!r}: must be 1 .. {n_sources}, the sources")
+        self._past = np.zeros((2, self._receivers))
+        self._free_state = np.zeros(1 + self._receivers)
+        self._free = np.zeros(self._receivers)
         self._bound = None  # advance()'s own advancer, on arrays it copies the inputs into
         if self.multirate:
             plan = multirate_plan(kernel) if plan is None else _checked_plan(plan, names, lags)
@@ -157,9 +161,9 @@ class Convolution:
         """Begin a run of :meth:`advance`: the wheels were at `before` (m, shape (2, n), the
         older first) in the two steps before `positions`; writes the displacement and the
         free displacement there as :meth:`advance` does, without recording a force."""
-        self._past[:] = before
+        self._past[:] = np.asarray(before, float)[:, :self._receivers]
         self._free_state[0] = 0.0
-        self._respond(np.asarray(positions, float), displacement, free)
+        self._respond(np.asarray(positions, float)[:self._receivers], displacement, free)
 
     def advance(self, forces, positions, displacement, free) -> None:
         """The track's half of a Gauss-Seidel step, the vehicle first: record `forces` (N)
@@ -168,10 +172,12 @@ class Convolution:
         displacement (earlier forces only) at the end of the next step, where the wheels
         will be, extrapolated from their last three positions (exact for constant
         acceleration).  When the wheels are where the last free displacement was computed,
-        the displacement is that plus what the newest forces added: one full sum a step."""
+        the displacement is that plus what the newest forces added: one full sum a step.
+        With fewer receivers than sources, both answer at the first `receivers` positions."""
         if self.compiled:
             if self._bound is None:
-                self._bound_arrays = [np.zeros(self._free.size) for _ in range(4)]
+                n, m = self._hv.shape[1], self._free.size
+                self._bound_arrays = [np.zeros(n), np.zeros(n), np.zeros(m), np.zeros(m)]
                 self._bound = self.advancer(*self._bound_arrays)
             f, x, u, ahead = self._bound_arrays
             f[:], x[:] = forces, positions
@@ -183,20 +189,23 @@ class Convolution:
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(x))):
             raise ValueError(f"advance: forces {f.tolist()} N and positions {x.tolist()} m must be finite")
         self.push(f, x)
-        self._respond(x, displacement, free)
+        self._respond(x[:self._receivers], displacement, free)
 
     def advancer(self, forces, positions, displacement, free, start: float = -math.inf, end: float = math.inf,
                  top_speed: float = math.inf):
         """advance(forces, positions, displacement, free) as a function of no arguments on
-        these very arrays (float, one value per source, read and written in place at every
-        call), for a caller that keeps its inputs and outputs in place, as the track FMU
-        does: one compiled call a step.  It returns False and does nothing if a force is not
-        finite, a position not within [start, end] m, or a source moved faster than
-        `top_speed` (m/s) since the last step; the caller says which."""
+        these very arrays (float, one value per source for the forces and positions and one
+        per receiver for the two outputs, read and written in place at every call), for a
+        caller that keeps its inputs and outputs in place, as the track FMU does: one
+        compiled call a step.  It returns False and does nothing if a force is not finite, a
+        position not within [start, end] m, or a receiver moved faster than `top_speed`
+        (m/s) since the last step; the caller says which."""
         arrays = (forces, positions, displacement, free)
-        if not self.compiled or not all(type(a) is np.ndarray and a.dtype == float and a.shape == self._free.shape
-                                        and a.flags.c_contiguous for a in arrays):
-            raise ValueError(f"advancer: compiled sums and four C-ordered float arrays of {self._free.size} values")
+        sizes = (self._hv.shape[1],) * 2 + (self._free.size,) * 2
+        if not self.compiled or not all(type(a) is np.ndarray and a.dtype == float and a.shape == (size,)
+                                        and a.flags.c_contiguous for a, size in zip(arrays, sizes)):
+            raise ValueError(f"advancer: compiled sums and C-ordered float arrays of {sizes[0]} forces and "
+                             f"positions and {sizes[2]} displacements")
         t = self._tail
         bounds = np.array([start, end, top_speed * self.kernel.dt], float)
         return functools.partial(
@@ -287,7 +296,8 @@ class WithDefects:
                  plan: dict | None = None):
         self.positions = np.asarray(positions, float)
         self.kernel, self.wheels = kernel, n_wheels
-        self.main = Convolution(kernel, n_wheels + self.positions.size, compiled, plan=plan)
+        # The fixed sources need no answer of their own: the wheels are the receivers.
+        self.main = Convolution(kernel, n_wheels + self.positions.size, compiled, plan=plan, receivers=n_wheels)
         self.fixed = Convolution(defects, n_wheels, self.main.compiled, multirate=False)
         self.lags, self.levels, self.compiled = self.main.lags, self.main.levels, self.main.compiled
         # Each defect's table is read at its own receiver only: one sum per defect, for this
@@ -297,7 +307,7 @@ class WithDefects:
         self._later = [([x], [(f"defect_{k}", 2)]) for k, x in enumerate(self.positions)]
         self._fixed = np.zeros((3, self.positions.size))
         self._row_2 = False  # row 2 is that of the newest push
-        self._u = np.zeros(n_wheels + self.positions.size)
+        self._u = np.zeros(n_wheels)
         self._ahead = np.zeros_like(self._u)
         # A defect's own sleeper has tables of its own (the periodic ones are the baseline chain's).
         self._own = {name for name in SUPPORT_TABLES if f"{name}_0" in defects.tables}
@@ -382,10 +392,9 @@ class WithDefects:
         self._finish(displacement, free)
 
     def _finish(self, displacement, free) -> None:
-        n = self.wheels
-        displacement[:] = self._u[:n]
+        displacement[:] = self._u
         # Where the main convolution put each wheel for the free displacement.
-        free[:] = self._ahead[:n] + self._coming(self.main._free_state[1:n + 1], 1)
+        free[:] = self._ahead + self._coming(self.main._free_state[1:], 1)
 
 
 def held_force_response(kernel, position, forces, steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -811,11 +820,12 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
     (multirate over `sum_levels`, which may be none); `free` is the kept free
     displacement, `free_out` the caller's copy.  False, with nothing done, for a force
     that is not finite, a position outside bounds[0] .. bounds[1], or one that moved more
-    than bounds[2] since the last step."""
+    than bounds[2] since the last step.  The receivers are the first past.shape[1] sources."""
     n, lags = positions.size, hv.shape[2] // 2
+    nr = past.shape[1]
     for j in range(n):
         if not (math.isfinite(forces[j]) and bounds[0] <= positions[j] <= bounds[1]
-                and abs(positions[j] - past[1, j]) <= bounds[2]):
+                and (j >= nr or abs(positions[j] - past[1, j]) <= bounds[2])):
             return False
     n_phase = tables.shape[1]
     head = (state[0] - 1) % lags
@@ -828,25 +838,26 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
     which = np.full(1, table, dtype=np.int64)
     now, later = np.zeros(1, dtype=np.int64), np.ones(1, dtype=np.int64)
     reuse = free_state[0] != 0.0
-    for j in range(n):
+    for j in range(nr):
         reuse = reuse and abs(positions[j] - free_state[1 + j]) <= same
-    out = np.zeros((1, n))
+    out = np.zeros((1, nr))
+    at = positions[:nr]
     if reuse:
         _sum_compiled(tables, which, now, free_state[1:], hv, hp, head, 1, lo, inv_step, out, 0, 1)
-        for j in range(n):
+        for j in range(nr):
             displacement[j] = free[j] + out[0, j]
     else:
-        _multirate_compiled(tables, coarse, which, now, positions, hv, hp, head, steps, sum_levels, bhead, bv, bp,
+        _multirate_compiled(tables, coarse, which, now, at, hv, hp, head, steps, sum_levels, bhead, bv, bp,
                             lo, inv_step, out)
         displacement[:] = out[0]
-    ahead_at = 3 * positions - 3 * past[1] + past[0]
+    ahead_at = 3 * at - 3 * past[1] + past[0]
     out[0] = 0.0
     _multirate_compiled(tables, coarse, which, later, ahead_at, hv, hp, head, steps, sum_levels, bhead, bv, bp, lo,
                         inv_step, out)
     free[:] = out[0]
     free_out[:] = out[0]
     past[0] = past[1]
-    past[1] = positions
+    past[1] = at
     free_state[0] = 1.0
     free_state[1:] = ahead_at
     return True
