@@ -108,7 +108,6 @@ class MovingLoadResult:
             "offset_from_axle": float(x - axles[j]),
         }
 
-
     def sleeper_peak(self) -> float:
         """Largest downward sleeper displacement (m)."""
         return _refined_peak(self.time, self.sleeper, int(np.argmax(self.sleeper)))[0]
