@@ -34,4 +34,3 @@ def test_the_calibration_grid_replaces_pad_and_ballast_on_both_sites():
     assert all(g["tie_largest_error_percent"] >= g["tie_mean_error_percent"] > 0 for g in grid)
     # The ties move less than the rail, by the pads' compression.
     assert all(0.8 * p["ours_mm"] < p["tie_mm"] < p["ours_mm"] for p in packaged)
-
