@@ -42,14 +42,33 @@ def coupled_correction(track: Track, sources, receivers, omega) -> np.ndarray:
     """G_coupled - G_local (m/N), shape (len(sources), receivers.shape[1], len(omega)), for
     receivers (len(sources), n) at absolute positions (m); zero where the ground does not
     couple the supports or above the ground's coupled_band."""
+    return coupled_corrections(track, sources, receivers, omega)[0]
+
+
+def coupled_corrections(track: Track, sources, receivers, omega, supports=None, names=()) -> tuple:
+    """coupled_correction's array, and for the supports numbered `supports` (len(sources),
+    n; support m at x = m d) what the coupling adds to their responses beyond their local
+    chain's ratio times the coupled rail displacement there: for each name of
+    SupportChain.responses in `names` ("sleeper", "subgrade_force", ...) an array
+    (len(sources), supports.shape[1], len(omega)), per newton at each source.  One pass
+    over the frequencies serves both: the coupled impedances are the costly part.
+
+    Under the Bloch load of kappa the rail at support m moves as e^{-i kappa m d} S(-x_s) /
+    (1 + K_c S0) and the support follows with the coupled chain's ratio R_c(kappa); the
+    tables take R_l times the rail, so the support's correction is
+
+        (d / 2 pi) int (R_c - R_l) S(-x_s) e^{-i kappa m d} / (1 + K_c S0) d kappa.
+    """
     sources = np.atleast_1d(np.asarray(sources, float))
     receivers = np.asarray(receivers, float).reshape(sources.size, -1)
+    supports = np.zeros((sources.size, 0), int) if supports is None else np.asarray(supports, int)
+    supports = supports.reshape(sources.size, -1)
     omega = np.atleast_1d(np.asarray(omega, float))
-    out = np.zeros((sources.size, receivers.shape[1], omega.size), dtype=complex)
+    rail = np.zeros((sources.size, receivers.shape[1], omega.size), dtype=complex)
+    at_supports = {name: np.zeros((sources.size, supports.shape[1], omega.size), dtype=complex) for name in names}
     sub = track.support.subgrade
     if not getattr(sub, "coupled", False):
-        return out
-    band = sub.coupled_band
+        return rail, at_supports
     d = track.spacing
     cell = np.floor(receivers / d)
     within = receivers - cell * d
@@ -57,52 +76,26 @@ def coupled_correction(track: Track, sources, receivers, omega) -> np.ndarray:
     places, where = np.unique(np.round(within, 9), return_inverse=True)
     where = where.reshape(receivers.shape)
     m = cell.astype(int) % KAPPAS
-    kappa = 2 * np.pi * (np.arange(KAPPAS) + 0.5) / (KAPPAS * d)
-    for k, w in enumerate(omega):
-        if abs(w) >= band:
-            continue
-        delta = _cells(track, w, kappa, sources, places)  # (sources, places, cells)
-        out[:, :, k] = delta[np.arange(sources.size)[:, None], where, m]
-    return out
-
-
-def coupled_support_correction(track: Track, sources, supports, omega, names) -> dict:
-    """What the coupling adds to the responses of the supports at the receivers, beyond
-    their local chain's ratio times the coupled rail displacement there: for each name of
-    SupportChain.responses ("sleeper", "subgrade_force", ...) an array (len(sources),
-    supports.shape[1], len(omega)), per newton at each source, for the supports numbered
-    `supports` (len(sources), n; support m at x = m d).
-
-    Under the Bloch load of kappa the rail at support m moves as e^{-i kappa m d} S(-x_s) /
-    (1 + K_c S0) and the support follows with the coupled chain's ratio R_c(kappa); the
-    tables take R_l times the rail, so the correction is
-
-        (d / 2 pi) int (R_c - R_l) S(-x_s) e^{-i kappa m d} / (1 + K_c S0) d kappa.
-    """
-    sources = np.atleast_1d(np.asarray(sources, float))
-    supports = np.asarray(supports, int).reshape(sources.size, -1)
-    omega = np.atleast_1d(np.asarray(omega, float))
-    out = {name: np.zeros((sources.size, supports.shape[1], omega.size), dtype=complex) for name in names}
-    sub = track.support.subgrade
-    if not getattr(sub, "coupled", False):
-        return out
-    d = track.spacing
-    m = supports % KAPPAS
+    m_supports = supports % KAPPAS
+    rows = np.arange(sources.size)[:, None]
     kappa = 2 * np.pi * (np.arange(KAPPAS) + 0.5) / (KAPPAS * d)
     chain = track.support
-    rows = np.arange(sources.size)[:, None]
     for k, w in enumerate(omega):
         if abs(w) >= sub.coupled_band:
             continue
         s0, lattice = _rail_lattice(track, w, kappa)
-        at_sources = lattice(-sources)  # (kappa, sources)
+        at_sources = lattice(-sources).T  # (sources, kappa)
         local = chain.responses(np.array([w]))
         coupled = chain.responses(np.full(kappa.size, w), kappa)
-        k_coupled = coupled["rail_seat_force"]  # the support's dynamic stiffness
+        # The support's dynamic stiffness, local and coupled.
+        k_local, k_coupled = local["rail_seat_force"][0], coupled["rail_seat_force"]
+        weight = (k_coupled - k_local) / ((1 + k_coupled * s0) * (1 + k_local * s0))
+        f = weight[None, None, :] * at_sources[:, None, :] * lattice(places).T[None, :, :]  # (src, place, kappa)
+        rail[:, :, k] = -_over_cells(f)[rows, where, m]
         for name in names:
-            f = ((coupled[name] - local[name][0]) / (1 + k_coupled * s0))[None, :] * at_sources.T
-            out[name][:, :, k] = _over_cells(f)[rows, m]
-    return out
+            f = ((coupled[name] - local[name][0]) / (1 + k_coupled * s0))[None, :] * at_sources
+            at_supports[name][:, :, k] = _over_cells(f)[rows, m_supports]
+    return rail, at_supports
 
 
 def _rail_lattice(track: Track, omega: float, kappa: np.ndarray):
@@ -127,15 +120,3 @@ def _over_cells(f: np.ndarray) -> np.ndarray:
     1/2) / (N d)."""
     cells = np.fft.fftfreq(KAPPAS, 1.0 / KAPPAS)
     return np.fft.fft(f, axis=-1) / KAPPAS * np.exp(-1j * np.pi * cells / KAPPAS)
-
-
-def _cells(track: Track, omega: float, kappa: np.ndarray, sources: np.ndarray, places: np.ndarray) -> np.ndarray:
-    """The correction for each source, receiver place in its cell and cell m (by FFT index)."""
-    s0, lattice = _rail_lattice(track, omega, kappa)
-    at_sources, at_places = lattice(-sources), lattice(places)
-    chain = track.support
-    k_local = chain.stiffness(np.array([omega]))[0]
-    k_coupled = chain.stiffness(np.full(kappa.size, omega), kappa)
-    weight = (k_coupled - k_local) / ((1 + k_coupled * s0) * (1 + k_local * s0))
-    f = weight[None, None, :] * at_sources.T[:, None, :] * at_places.T[None, :, :]  # (src, place, kappa)
-    return -_over_cells(f)

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .coupled_ground import coupled_correction, coupled_support_correction, coupling_band
+from .coupled_ground import coupled_correction, coupled_corrections, coupling_band
 from .track import Track, greens
 
 # 1e-3 leaves the contact force under a harmonic roughness 1.4 % low at 20 Hz on Kingston
@@ -213,25 +213,28 @@ def _fill(raw: dict, energy: np.ndarray, statics: dict, p: int, rows: np.ndarray
             table[p, i:i + chunk] = samples[:, :keep]
 
 
-def _support_extra(track: Track, sources: np.ndarray, offsets: np.ndarray, omega: np.ndarray) -> list[dict]:
-    """Per source position, what ground that couples the supports adds to the support
-    tables at the offsets where the receiver is a support (coupled_support_correction):
-    {table name: (offset indices, spectra over omega)}."""
-    d = track.spacing
-    position = (sources[:, None] + offsets[None, :]) / d
-    at = [np.flatnonzero(np.abs(row - np.round(row)) < 1e-9) for row in position]
+def _coupled(track: Track, sources: np.ndarray, offsets: np.ndarray, cells: np.ndarray, omega: np.ndarray,
+             supports: bool) -> tuple[np.ndarray, list[dict]]:
+    """What ground that couples the supports adds to the rail's spectra of each source
+    position and offset, and with `supports`, per source position, to the support tables
+    where the receiver is a support (`cells`, the receivers in grid steps, a multiple of
+    the phases there): {table name: (offset indices, spectra over omega)}."""
+    phases = sources.size
+    receivers = sources[:, None] + offsets[None, :]
+    if not supports:
+        return coupled_correction(track, sources, receivers, omega), [{}] * phases
+    at = [np.flatnonzero(row % phases == 0) for row in cells]
     width = max(a.size for a in at)
-    # One call for all source positions (the coupled impedances are shared): rows padded
-    # with their last support, and the padding dropped after.
-    numbers = np.array([np.round(position[p, np.pad(a, (0, width - a.size), mode="edge")]) for p, a in enumerate(at)],
-                       dtype=int)
-    corr = coupled_support_correction(track, sources, numbers, omega, ("sleeper", "subgrade_force"))
+    # One pass for all source positions: rows padded with their last support, the padding
+    # dropped after.
+    numbers = np.array([cells[p, np.pad(a, (0, width - a.size), mode="edge")] // phases for p, a in enumerate(at)])
+    rail, corr = coupled_corrections(track, sources, receivers, omega, numbers, ("sleeper", "subgrade_force"))
     extra = []
     for p, a in enumerate(at):
         sleeper, force = corr["sleeper"][p, :a.size], corr["subgrade_force"][p, :a.size]
         extra.append({"sleeper_displacement": (a, sleeper), "sleeper_acceleration": (a, -omega**2 * sleeper),
                       "subgrade_force": (a, force)})
-    return extra
+    return rail, extra
 
 
 def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAULT_REACH, fold: int = 4,
@@ -261,6 +264,7 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
     half = int(np.ceil(reach / step))
     sources = np.arange(phases) * step
     offsets = np.arange(-half, half + 1) * step
+    cells = np.arange(phases)[:, None] + np.arange(-half, half + 1)[None, :]  # the receivers, in grid steps
     names = RAIL_TABLES + (SUPPORT_TABLES if supports else ())
     n = _window(track, dt, fold, tail_tolerance)
     while True:
@@ -287,8 +291,7 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
         # Ground that couples the supports adds its correction below its coupled_band, to
         # the rail and, beyond their local chain's ratio, to the supports.
         low = np.flatnonzero(np.abs(omega) < coupling_band(track))
-        coupled = coupled_correction(track, sources, sources[:, None] + offsets[None, :], omega[low])
-        extra = _support_extra(track, sources, offsets, omega[low]) if supports and low.size else [{}] * phases
+        coupled, extra = _coupled(track, sources, offsets, cells, omega[low], supports and low.size > 0)
         # Source positions in groups whose spectra fit SPECTRA_BYTES: one stretch serves a
         # group, its elements and banded factorisations shared.
         group = int(max(1, min(phases, SPECTRA_BYTES // (16 * offsets.size * omega.size))))
@@ -327,26 +330,26 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
     tail += by_offset[np.r_[0:lo, hi:offsets.size]].sum() / total
     tables = {name: table[:, lo:hi] for name, table in tables.items()}
     statics = {name: value[:, lo:hi] for name, value in statics.items()}
-    static, offsets = statics["displacement"], offsets[lo:hi]
+    static, offsets, cells = statics["displacement"], offsets[lo:hi], cells[:, lo:hi]
     # The displacement kernel sums to G(0) exactly and the others to their static values
     # (a held force leaves everything at rest, and the subgrade carries the support's share).
     for name, table in tables.items():
         tables[name] = restore_static(table, statics[name])  # rates vanish at 0
     for name in names[len(RAIL_TABLES):]:
-        tables[name] = _nearest_support(tables[name], sources, offsets, step)
+        tables[name] = _nearest_support(tables[name], cells)
     return Kernel(dt, d, sources, offsets, tables, static, float(tail), float(acausal))
 
 
-def _nearest_support(table: np.ndarray, sources: np.ndarray, offsets: np.ndarray, step: float) -> np.ndarray:
+def _nearest_support(table: np.ndarray, cells: np.ndarray) -> np.ndarray:
     """A support table whose entries with the receiver off a support hold those of the
     support nearest it, with the same source position.  A receiver at a support between
     two grid sources is interpolated from four entries, two of them off a support: with
     these values the interpolation is linear in the source position between the two that
     are at the support (the entries off a support would otherwise carry the local chain's
-    ratio at a point of the rail, without the coupled ground's correction)."""
-    phases = sources.size
-    cell = np.rint((sources[:, None] + offsets[None, :]) / step).astype(int)  # the receiver, in grid steps
-    r = cell % phases
+    ratio at a point of the rail, without the coupled ground's correction).  `cells`: the
+    receivers in grid steps, a multiple of the phases at a support."""
+    phases, width = cells.shape
+    r = cells % phases
     shift = np.where(r <= phases // 2, -r, phases - r)  # offset steps to the nearest support
-    column = np.clip(np.arange(offsets.size)[None, :] + shift, 0, offsets.size - 1)
+    column = np.clip(np.arange(width)[None, :] + shift, 0, width - 1)
     return table[np.arange(phases)[:, None], column]
