@@ -129,6 +129,12 @@ def _refined_peak(time: np.ndarray, history: np.ndarray, k: int) -> tuple[float,
 def unit_load_spectrum(track: Track, x: np.ndarray, omega: np.ndarray, speed: float) -> np.ndarray:
     """u(x, omega) (m s / N) for a unit constant load at x = v t on the periodic track,
     shape (len(x), len(omega))."""
+    return _unit_load(track, x, omega, speed)[0]
+
+
+def _unit_load(track: Track, x: np.ndarray, omega: np.ndarray, speed: float) -> tuple[np.ndarray, dict]:
+    """unit_load_spectrum, and the support chain's responses per unit rail-seat
+    displacement on the Bloch wave of each frequency (SupportChain.responses)."""
     rail, d = track.rail, track.spacing
     x = np.atleast_1d(np.asarray(x, float))
     omega = np.asarray(omega, float)
@@ -142,11 +148,12 @@ def unit_load_spectrum(track: Track, x: np.ndarray, omega: np.ndarray, speed: fl
     tail = 2 * (d / (2 * np.pi)) ** 4 / (3 * ei * (HARMONICS + 0.5) ** 3)
     b_prime = inv_pn.sum(axis=1) + tail
     # The supports move as the Bloch wave of xi_0: coupled ground feels it.
-    kappa = track.support.stiffness(omega, xi0) / d
+    chain = track.support.responses(omega, xi0)
+    kappa = chain["rail_seat_force"] / d
     # e^{-i xi_n x} = e^{-i xi_0 x} e^{+2 pi i n x / d}: the harmonic sum is one product.
     e0 = np.exp(-1j * np.outer(x, xi0))
     s_prime = e0 * (np.exp(2j * np.pi * np.outer(x, harmonics) / d) @ inv_pn.T)
-    return (e0 * (1 + kappa * b_prime) - kappa * s_prime) / (p0 + kappa + kappa * p0 * b_prime) / speed
+    return (e0 * (1 + kappa * b_prime) - kappa * s_prime) / (p0 + kappa + kappa * p0 * b_prime) / speed, chain
 
 
 def _decay_length(track: Track) -> float:
@@ -192,7 +199,8 @@ def moving_loads(track: Track, axle_offsets, wheel_loads, speed: float, bay_poin
         time = t0 + np.arange(n) * dt
         train = np.exp(-1j * omega[:, None] * offsets[None, :] / speed) @ loads
         shift = np.exp(1j * omega * t0)
-        spec = unit_load_spectrum(track, positions, omega, speed) * (train * shift)[None, :]
+        unit, chain = _unit_load(track, positions, omega, speed)
+        spec = unit * (train * shift)[None, :]
         field = time_from_spectrum(spec, dt).real
         edge = max(1, n // 20)
         peak = np.abs(field).max()
@@ -208,8 +216,7 @@ def moving_loads(track: Track, axle_offsets, wheel_loads, speed: float, bay_poin
                 break
         previous = (time, field)
         tail *= 2
-    # At frequency omega the supports move as the Bloch wave of omega / v (as in
-    # unit_load_spectrum), and each sleeper follows its rail seat by the chain's ratio.
-    ratio = track.support.responses(omega, omega / speed)["sleeper"]
-    sleeper = time_from_spectrum(spec[0] * ratio, dt).real  # positions[0] = 0 is support 0
+    # At frequency omega the supports move as the Bloch wave of omega / v, and each
+    # sleeper follows its rail seat by the chain's ratio.
+    sleeper = time_from_spectrum(spec[0] * chain["sleeper"], dt).real  # positions[0] = 0 is support 0
     return MovingLoadResult(speed, d, time, positions, field, offsets, loads, sleeper)
