@@ -23,7 +23,7 @@ from .fem25d.model import assemble
 from .fem25d.moving import snapshot_weights, solve_grid, solve_moving
 from .fem25d.section import Section
 from .fem25d.subgrade import Fem25dSubgrade, progress_bar
-from .moving_load import unit_load_spectrum
+from .moving_load import unit_load_with_supports
 from .track import Track
 
 # m of ground ahead of the front axle and behind the last one in the snapshot.
@@ -37,8 +37,8 @@ def subgrade_force_spectrum(track: Track, axle_offsets, wheel_loads, speed: floa
     omega = np.asarray(omega, float)
     offsets, loads = np.asarray(axle_offsets, float), np.asarray(wheel_loads, float)
     train = np.exp(-1j * np.outer(omega, offsets) / speed) @ loads
-    rail = unit_load_spectrum(track, np.array([0.0]), omega, speed)[0] * train
-    return rail * track.support.responses(omega, omega / speed)["subgrade_force"]
+    unit, chain = unit_load_with_supports(track, np.array([0.0]), omega, speed)
+    return unit[0] * train * chain["subgrade_force"]
 
 
 @dataclass(frozen=True)

@@ -129,10 +129,10 @@ def _refined_peak(time: np.ndarray, history: np.ndarray, k: int) -> tuple[float,
 def unit_load_spectrum(track: Track, x: np.ndarray, omega: np.ndarray, speed: float) -> np.ndarray:
     """u(x, omega) (m s / N) for a unit constant load at x = v t on the periodic track,
     shape (len(x), len(omega))."""
-    return _unit_load(track, x, omega, speed)[0]
+    return unit_load_with_supports(track, x, omega, speed)[0]
 
 
-def _unit_load(track: Track, x: np.ndarray, omega: np.ndarray, speed: float) -> tuple[np.ndarray, dict]:
+def unit_load_with_supports(track: Track, x: np.ndarray, omega: np.ndarray, speed: float) -> tuple[np.ndarray, dict]:
     """unit_load_spectrum, and the support chain's responses per unit rail-seat
     displacement on the Bloch wave of each frequency (SupportChain.responses)."""
     rail, d = track.rail, track.spacing
@@ -199,7 +199,7 @@ def moving_loads(track: Track, axle_offsets, wheel_loads, speed: float, bay_poin
         time = t0 + np.arange(n) * dt
         train = np.exp(-1j * omega[:, None] * offsets[None, :] / speed) @ loads
         shift = np.exp(1j * omega * t0)
-        unit, chain = _unit_load(track, positions, omega, speed)
+        unit, chain = unit_load_with_supports(track, positions, omega, speed)
         spec = unit * (train * shift)[None, :]
         field = time_from_spectrum(spec, dt).real
         edge = max(1, n // 20)
