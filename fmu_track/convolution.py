@@ -20,6 +20,9 @@ kernel tables (any object with the attributes of
 """
 import functools
 import math
+import os
+import threading
+import weakref
 
 import numpy as np
 
@@ -27,6 +30,9 @@ try:
     import numba
 except ImportError:  # the FMU still runs, on the numpy sum
     numba = None
+else:
+    from numba import types
+    from numba.extending import intrinsic
 
 
 # Wheel positions (m) this close to where the free response was computed count as the
@@ -34,6 +40,13 @@ except ImportError:  # the FMU still runs, on the numpy sum
 SAME_POSITION = 1e-9
 # The responses of a support to forces on the rail (the kernels' support tables).
 SUPPORT_TABLES = ("sleeper_displacement", "sleeper_acceleration", "subgrade_force")
+# The worker thread that sums ahead (see Convolution.advancer): control[0] says what it is
+# to do, control[1] whether its last sum is still valid, control[2] counts the steps that
+# took it.
+IDLE, WORK, STOP = 0, 1, 2
+# Turns a waiting thread spins before it yields the processor, and yields before it sleeps
+# (100 us a time): a co-simulation step comes every 20 to 200 us.
+SPINS, YIELDS = 1 << 14, 1 << 12
 
 
 class Convolution:
@@ -91,6 +104,11 @@ class Convolution:
         self._free_state = np.zeros(1 + self._receivers)
         self._free = np.zeros(self._receivers)
         self._bound = None  # advance()'s own advancer, on arrays it copies the inputs into
+        # The worker's sum for the coming step's free displacement (without that step's
+        # forces), and where it was taken; see advancer(ahead_thread=True).
+        self._control = np.zeros(3, dtype=np.int64)
+        self._pre_at, self._pre = np.zeros(self._receivers), np.zeros(self._receivers)
+        self._worker = None
         if self.multirate:
             plan = multirate_plan(kernel) if plan is None else _checked_plan(plan, names, lags)
         else:
@@ -114,6 +132,8 @@ class Convolution:
 
     def clear(self) -> None:
         """Forget every force recorded."""
+        self._quiet()
+        self._control[2] = 0
         self._state[1] = 0
         for buffer in (self._hv, self._hp, self._past, self._free_state):
             buffer[:] = 0
@@ -121,6 +141,7 @@ class Convolution:
 
     def push(self, forces, positions) -> None:
         """Record the forces (N, downward) held over the coming step at `positions` (m)."""
+        self._quiet()
         x, f = np.asarray(positions, float), np.asarray(forces, float)
         h = self._state[0] = (self._head - 1) % self.lags
         values, phases = self._entries(x, f)
@@ -161,6 +182,7 @@ class Convolution:
         """Begin a run of :meth:`advance`: the wheels were at `before` (m, shape (2, n), the
         older first) in the two steps before `positions`; writes the displacement and the
         free displacement there as :meth:`advance` does, without recording a force."""
+        self._quiet()
         self._past[:] = np.asarray(before, float)[:, :self._receivers]
         self._free_state[0] = 0.0
         self._respond(np.asarray(positions, float)[:self._receivers], displacement, free)
@@ -174,6 +196,7 @@ class Convolution:
         acceleration).  When the wheels are where the last free displacement was computed,
         the displacement is that plus what the newest forces added: one full sum a step.
         With fewer receivers than sources, both answer at the first `receivers` positions."""
+        self._quiet()
         if self.compiled:
             if self._bound is None:
                 n, m = self._hv.shape[1], self._free.size
@@ -192,27 +215,69 @@ class Convolution:
         self._respond(x[:self._receivers], displacement, free)
 
     def advancer(self, forces, positions, displacement, free, start: float = -math.inf, end: float = math.inf,
-                 top_speed: float = math.inf):
+                 top_speed: float = math.inf, ahead_thread: bool = False):
         """advance(forces, positions, displacement, free) as a function of no arguments on
         these very arrays (float, one value per source for the forces and positions and one
         per receiver for the two outputs, read and written in place at every call), for a
         caller that keeps its inputs and outputs in place, as the track FMU does: one
         compiled call a step.  It returns False and does nothing if a force is not finite, a
         position not within [start, end] m, or a receiver moved faster than `top_speed`
-        (m/s) since the last step; the caller says which."""
+        (m/s) since the last step; the caller says which.
+
+        `ahead_thread`: the long sum of each step, the free displacement's part from the
+        forces before the step, is taken on a worker thread while the caller (the master,
+        the vehicle) gets on with its part of the step, where the wheels will be if they
+        keep their acceleration; a step whose wheels went elsewhere sums in the call.  The
+        outputs are the same to rounding (the newest forces are added on their own); the
+        thread waits on the processor it is given (see worker_default), and close() ends it."""
         arrays = (forces, positions, displacement, free)
         sizes = (self._hv.shape[1],) * 2 + (self._free.size,) * 2
         if not self.compiled or not all(type(a) is np.ndarray and a.dtype == float and a.shape == (size,)
                                         and a.flags.c_contiguous for a, size in zip(arrays, sizes)):
             raise ValueError(f"advancer: compiled sums and C-ordered float arrays of {sizes[0]} forces and "
                              f"positions and {sizes[2]} displacements")
+        if ahead_thread and not WORKER_AVAILABLE:
+            raise ValueError("advancer: a worker thread needs the compiled sums on a POSIX system")
         t = self._tail
         bounds = np.array([start, end, top_speed * self.kernel.dt], float)
+        if ahead_thread and self._worker is None:
+            self._start_worker()
+        control = self._control if ahead_thread else np.zeros(0, dtype=np.int64)
         return functools.partial(
             _advance_compiled, self._tables, self._index["displacement"], forces, positions, self._hv, self._hp,
             self._state, self._lo, self._inv_step, self.kernel.spacing, self._past, self._free_state, self._free,
             SAME_POSITION, displacement, free, bounds, t.tables, t.levels, self._advance_levels, t.head, t.sums, t.v,
-            t.p)
+            t.p, control, self._pre_at, self._pre)
+
+    def _start_worker(self) -> None:
+        t = self._tail
+        self._control[0] = IDLE
+        args = (self._control, self._tables, self._tail.tables, self._index["displacement"], self._hv, self._hp,
+                self._state, self._advance_levels, t.head, t.v, t.p, self._lo, self._inv_step, self._pre_at,
+                self._pre)
+        thread = threading.Thread(target=_ahead_compiled, args=args, name="track-sum-ahead", daemon=True)
+        thread.start()
+        # The thread holds the arrays only, so the convolution can be collected, which ends it.
+        self._worker = weakref.finalize(self, _end_worker, self._control, thread)
+
+    @property
+    def steps_ahead(self) -> int:
+        """Steps whose free displacement came from the worker's sum."""
+        return int(self._control[2])
+
+    def close(self) -> None:
+        """End the worker thread of an advancer(ahead_thread=True), if there is one; a later
+        such advancer starts another."""
+        if self._worker is not None:
+            self._worker()
+            self._worker = None
+
+    def _quiet(self) -> None:
+        """Before the history changes outside a threaded step: the worker's sum finished
+        and no longer valid."""
+        if self._worker is not None:
+            _wait_compiled(self._control)
+        self._control[1] = 0
 
     def _respond(self, x, displacement, free) -> None:
         ahead_at = 3 * x - 3 * self._past[1] + self._past[0]
@@ -321,6 +386,9 @@ class WithDefects:
         self.fixed.clear()
         self._fixed[:] = 0.0
         self._row_2 = True
+
+    def close(self) -> None:
+        self.main.close()
 
     def _forces(self, forces, positions):
         """Record the wheels' forces; all forces and positions of the coming step."""
@@ -435,6 +503,15 @@ def warm_up(n_sources: int) -> None:
     conv.responses(x, [("displacement", 0), ("velocity", 1)])
     conv.newest("displacement", x)
     conv.push(f, x)
+    if WORKER_AVAILABLE:
+        conv = Convolution(_TinyKernel(), n_sources)
+        positions = np.zeros(n_sources)
+        step = conv.advancer(f, positions, u, free, ahead_thread=True)
+        conv.start(np.stack([x - 0.02, x - 0.01]), x, u, free)
+        for n in range(8):
+            positions[:] = x + 0.01 * n
+            step()
+        conv.close()
 
 
 def _sum_numpy(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, moment, stride) -> None:
@@ -815,14 +892,21 @@ _sum_compiled = None if numba is None else numba.njit(
 
 
 def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step, spacing, past, free_state, free,
-                  same, displacement, free_out, bounds, coarse, levels, sum_levels, bhead, sums, bv, bp) -> bool:
+                  same, displacement, free_out, bounds, coarse, levels, sum_levels, bhead, sums, bv, bp, control,
+                  pre_at, pre) -> bool:
     """Convolution.advance as one compiled call: the push, the reuse test and the two sums
     (multirate over `sum_levels`, which may be none); `free` is the kept free
     displacement, `free_out` the caller's copy.  False, with nothing done, for a force
     that is not finite, a position outside bounds[0] .. bounds[1], or one that moved more
-    than bounds[2] since the last step.  The receivers are the first past.shape[1] sources."""
+    than bounds[2] since the last step.  The receivers are the first past.shape[1] sources.
+    With a worker (`control` not empty) the free displacement is the worker's sum `pre`,
+    taken at `pre_at` before the step, plus the step's own forces, when the wheels' next
+    positions are those it guessed; the call ends by handing it the next guess."""
     n, lags = positions.size, hv.shape[2] // 2
     nr = past.shape[1]
+    threaded = control.size > 0
+    if threaded:
+        _wait_compiled(control)
     for j in range(n):
         if not (math.isfinite(forces[j]) and bounds[0] <= positions[j] <= bounds[1]
                 and (j >= nr or abs(positions[j] - past[1, j]) <= bounds[2])):
@@ -851,16 +935,92 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
                             lo, inv_step, out)
         displacement[:] = out[0]
     ahead_at = 3 * at - 3 * past[1] + past[0]
+    guessed = threaded and control[1] != 0
+    for j in range(nr):
+        guessed = guessed and abs(ahead_at[j] - pre_at[j]) <= same
     out[0] = 0.0
-    _multirate_compiled(tables, coarse, which, later, ahead_at, hv, hp, head, steps, sum_levels, bhead, bv, bp, lo,
-                        inv_step, out)
+    if guessed:
+        # The blocks are aligned on the absolute step count, so the worker's sum and the
+        # step's own forces are the terms of the full sum, to rounding.
+        ahead_at[:] = pre_at
+        _sum_compiled(tables, which, later, ahead_at, hv, hp, head, 1, lo, inv_step, out, 0, 1)
+        out[0] += pre
+        control[2] += 1
+    else:
+        _multirate_compiled(tables, coarse, which, later, ahead_at, hv, hp, head, steps, sum_levels, bhead, bv,
+                            bp, lo, inv_step, out)
     free[:] = out[0]
     free_out[:] = out[0]
+    if threaded:
+        # Where the wheels will be a step after next, if they keep their acceleration.
+        pre_at[:] = 6 * at - 8 * past[1] + 3 * past[0]
+        control[1] = 1
+        _store_release(control, 0, WORK)
     past[0] = past[1]
     past[1] = at
     free_state[0] = 1.0
     free_state[1:] = ahead_at
     return True
+
+
+def _sum_ahead(control, tables, coarse, table, hv, hp, state, levels, bhead, bv, bp, lo, inv_step, at, pre) -> None:
+    """The worker thread's loop, until told to stop: on each request the free
+    displacement at `at` two steps after the newest, from the forces recorded so far, into
+    `pre` (the part of the next step's free displacement that the next step's forces do
+    not touch).  It spins while it waits, then yields, then sleeps."""
+    which, ahead = np.full(1, table, dtype=np.int64), np.full(1, 2, dtype=np.int64)
+    out = np.zeros((1, at.size))
+    waited = 0
+    while True:
+        order = _load_acquire(control, 0)
+        if order == WORK:
+            out[0] = 0.0
+            _multirate_compiled(tables, coarse, which, ahead, at, hv, hp, state[0], state[1], levels, bhead, bv,
+                                bp, lo, inv_step, out)
+            pre[:] = out[0]
+            _store_release(control, 0, IDLE)
+            waited = 0
+        elif order == STOP:
+            return
+        else:
+            waited += 1
+            _pause_compiled(waited)
+
+
+def _pause(waited) -> None:
+    if waited > SPINS + YIELDS:
+        _usleep(100)
+    elif waited > SPINS:
+        _sched_yield()
+
+
+def _wait(control) -> None:
+    """Until the worker has finished what it was given."""
+    waited = 0
+    while _load_acquire(control, 0) == WORK:
+        waited += 1
+        if waited > SPINS:
+            _sched_yield()
+
+
+def _stop(control) -> None:
+    _wait_compiled(control)
+    _store_release(control, 0, STOP)
+
+
+def _end_worker(control, thread) -> None:
+    _stop_compiled(control)
+    thread.join()
+
+
+def worker_default() -> bool:
+    """Whether a track step should sum ahead on a worker thread (Convolution.advancer):
+    with the compiled sums, on a POSIX system, when this process may run on two processors
+    or more, unless the environment sets TRACKFMU_WORKER=0."""
+    if not WORKER_AVAILABLE or os.environ.get("TRACKFMU_WORKER", "1").strip() == "0":
+        return False
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
+    return len(cpus) >= 2
 
 
 if numba is None:
@@ -872,3 +1032,37 @@ else:
 
 _advance_compiled = None if numba is None else numba.njit(
     _advance_loop, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")
+
+
+# --- the worker's handshake ----------------------------------------------------------
+# The two threads share control[0] through atomic loads and stores: the stores before a
+# release (the history, the guess, the worker's sum) are seen by the thread whose acquire
+# reads it, and the compiler may not hoist a load out of a waiting loop.
+WORKER_AVAILABLE = numba is not None and os.name == "posix"
+if numba is not None:
+    @intrinsic
+    def _load_acquire(typingctx, array, index):
+        def codegen(context, builder, signature, args):
+            data = context.make_array(signature.args[0])(context, builder, args[0]).data
+            return builder.load_atomic(builder.gep(data, [args[1]]), "acquire", 8)
+        return array.dtype(array, types.intp), codegen
+
+    @intrinsic
+    def _store_release(typingctx, array, index, value):
+        def codegen(context, builder, signature, args):
+            data = context.make_array(signature.args[0])(context, builder, args[0]).data
+            builder.store_atomic(args[2], builder.gep(data, [args[1]]), "release", 8)
+            return context.get_dummy_value()
+        return types.void(array, types.intp, array.dtype), codegen
+
+    if WORKER_AVAILABLE:
+        _sched_yield = types.ExternalFunction("sched_yield", types.int32())
+        _usleep = types.ExternalFunction("usleep", types.int32(types.uint32))
+    else:  # never called: the worker is POSIX only
+        _sched_yield = numba.njit(lambda: 0)
+        _usleep = numba.njit(lambda microseconds: 0)
+    _pause_compiled, _wait_compiled, _stop_compiled, _ahead_compiled = (
+        numba.njit(f, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")
+        for f in (_pause, _wait, _stop, _sum_ahead))
+else:
+    _pause_compiled = _wait_compiled = _stop_compiled = _ahead_compiled = None

@@ -184,6 +184,11 @@ class TrackFmu(Fmi2Slave):
         self._running = True
         self._settle(final=True)
 
+    def terminate(self):
+        # The worker thread of the compiled step ends with the run (see _bind).
+        self._advance = None
+        self.conv.close()
+
     def _settle(self, final: bool):
         """The state and outputs of the start from the parameters and inputs set so far.  A
         master may read the outputs during initialisation (libcosim does) while it is still
@@ -285,7 +290,8 @@ class TrackFmu(Fmi2Slave):
         if self.conv.compiled and not self.delay and not self.failed and not self.defects:
             w = self.wheel
             self._advance = self.conv.advancer(w["force"], w["position"], w["rail_displacement"],
-                                               w["rail_free_displacement"], *self._bounds, self._top_speed())
+                                               w["rail_free_displacement"], *self._bounds, self._top_speed(),
+                                               ahead_thread=self.engine.worker_default())
 
     def _top_speed(self) -> float:
         """The speed (m/s) above which a train is warned of, once: the multirate sum's."""

@@ -134,6 +134,84 @@ def test_the_bound_step_is_advance_and_refuses_bad_inputs_untouched(kernel):
         bound.advance([1e5, np.nan, 1e5, 1e5], x[-1], np.zeros(4), np.zeros(4))
 
 
+def bound_run(kernel, conv, steps, threaded, jitter=0.0, push_at=None):
+    """The wheels of wheels_run (accelerating, so the worker's guess holds) stepped by an
+    advancer on arrays in place, with or without the worker thread; `jitter` (m) moves the
+    wheels off any guess, `push_at` pushes one force from outside the step there.  Returns
+    the displacements and free displacements."""
+    rng = np.random.default_rng(11)
+    t = (np.arange(-2, steps) + 1) * kernel.dt  # and the two steps before the first, on the same path
+    x = 0.5 + np.array([0.0, -2.5, -14.0, -16.5])[None, :] + (40 * t + 15 * t ** 2)[:, None]
+    x += jitter * rng.standard_normal(x.shape)
+    before, x, t = x[:2], x[2:], t[2:]
+    f = 1e5 * (1 + 0.2 * np.sin(2 * np.pi * 60 * t)[:, None] + 0.05 * rng.standard_normal(x.shape))
+    forces, positions, u_now, free_now = (np.zeros(4) for _ in range(4))
+    step = conv.advancer(forces, positions, u_now, free_now, -20.0, 80.0, ahead_thread=threaded)
+    conv.start(before, x[0], np.zeros(4), np.zeros(4))
+    u, free = np.zeros((steps, 4)), np.zeros((steps, 4))
+    for n in range(steps):
+        if n == push_at:
+            conv.push(f[n], x[n] + 0.1)
+        forces[:], positions[:] = f[n], x[n]
+        assert step()
+        u[n], free[n] = u_now, free_now
+    return u, free
+
+
+@pytest.mark.parametrize("jitter", [0.0, 1e-3])
+def test_the_worker_thread_gives_the_step_summed_in_the_call(kernel, jitter):
+    """advancer(ahead_thread=True): the free displacement's sum over the forces before the
+    step is taken on a worker thread, where the wheels will be if they keep their
+    acceleration, while the caller gets on with its part of the step.  Wheels that keep it
+    take that sum every step but the first three, and the outputs are the step's summed in the
+    call to rounding (the blocks are aligned on the absolute step count, so the two sums
+    split the same terms); wheels that do not (jitter) never take it, and the outputs are
+    the same."""
+    pytest.importorskip("numba")
+    from fmu_track import convolution
+    if not convolution.WORKER_AVAILABLE:
+        pytest.skip("the worker thread is POSIX only")
+    steps = 2 * kernel.lags + 9
+    alone, threaded = Convolution(kernel, 4), Convolution(kernel, 4)
+    assert alone.levels
+    want = bound_run(kernel, alone, steps, False, jitter)
+    got = bound_run(kernel, threaded, steps, True, jitter)
+    # The first step repeats the start's positions, so the first three guesses miss.
+    assert threaded.steps_ahead == (0 if jitter else steps - 3)
+    for a, b in zip(want, got):
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(a).max()
+    threaded.close()
+
+
+def test_the_worker_thread_ends_and_waits_for_the_history_to_change(kernel):
+    """A push from outside the step waits for the worker and drops its sum, so the next step sums in the call and gives what the step
+    without a worker gives; close() ends the thread, and so does collecting the
+    convolution."""
+    pytest.importorskip("numba")
+    import gc
+    from fmu_track import convolution
+    if not convolution.WORKER_AVAILABLE:
+        pytest.skip("the worker thread is POSIX only")
+    steps = kernel.lags + 20
+    alone, threaded = Convolution(kernel, 4), Convolution(kernel, 4)
+    want = bound_run(kernel, alone, steps, False, push_at=kernel.lags)
+    got = bound_run(kernel, threaded, steps, True, push_at=kernel.lags)
+    assert threaded.steps_ahead == steps - 4
+    for a, b in zip(want, got):
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(a).max()
+    thread = threaded._worker.peek()[2][1]
+    assert thread.is_alive()
+    threaded.close()
+    assert not thread.is_alive()
+    bound_run(kernel, threaded, 10, True)  # a new advancer starts another
+    thread = threaded._worker.peek()[2][1]
+    assert thread.is_alive()
+    del threaded
+    gc.collect()
+    thread.join(timeout=10)
+    assert not thread.is_alive()
+
+
 def test_the_multirate_tail_keeps_the_plain_sum(kernel):
     """Against the plain sum: the levels are in use, the displacements of a run with varying
     speed and force stay within 1e-3 of the peak (measured 4.1e-4 here, 1.3e-4 on the 1e-4 s
@@ -217,11 +295,16 @@ def test_warm_up_compiles_what_a_run_then_uses(kernel):
     must then find every loop it calls already compiled for its argument types."""
     pytest.importorskip("numba")
     from fmu_track import convolution
-    names = ("_advance_compiled", "_entry_compiled", "_multirate_compiled", "_push_compiled", "_sum_compiled")
+    names = ("_advance_compiled", "_entry_compiled", "_multirate_compiled", "_push_compiled", "_sum_compiled",
+             "_ahead_compiled", "_wait_compiled", "_stop_compiled", "_pause_compiled")
     convolution.warm_up(4)
     compiled = {name: len(getattr(convolution, name).signatures) for name in names}
     conv = Convolution(kernel, 4)
     wheels_run(kernel, conv, kernel.lags + 20, np.random.default_rng(5))
     conv.responses(np.array([0.5, 1.0]), [("displacement", 0), ("velocity", 2)])
     conv.newest("displacement", np.array([0.5]))
+    if convolution.WORKER_AVAILABLE:
+        threaded = Convolution(kernel, 4)
+        bound_run(kernel, threaded, kernel.lags + 20, True)
+        threaded.close()
     assert {name: len(getattr(convolution, name).signatures) for name in names} == compiled
