@@ -47,6 +47,7 @@ IDLE, WORK, STOP = 0, 1, 2
 # Turns a waiting thread spins before it yields the processor, and yields before it sleeps
 # (100 us a time): a co-simulation step comes every 20 to 200 us.
 SPINS, YIELDS = 1 << 14, 1 << 12
+WORKER_NAME = "track-sum-ahead"
 
 
 class Convolution:
@@ -255,10 +256,15 @@ class Convolution:
         args = (self._control, self._tables, self._tail.tables, self._index["displacement"], self._hv, self._hp,
                 self._state, self._advance_levels, t.head, t.v, t.p, self._lo, self._inv_step, self._pre_at,
                 self._pre)
-        thread = threading.Thread(target=_ahead_compiled, args=args, name="track-sum-ahead", daemon=True)
+        thread = threading.Thread(target=_ahead_compiled, args=args, name=WORKER_NAME, daemon=True)
         thread.start()
         # The thread holds the arrays only, so the convolution can be collected, which ends it.
         self._worker = weakref.finalize(self, _end_worker, self._control, thread)
+
+    @property
+    def threaded(self) -> bool:
+        """Whether a worker thread of this convolution is running."""
+        return self._worker is not None
 
     @property
     def steps_ahead(self) -> int:
@@ -1015,12 +1021,15 @@ def _end_worker(control, thread) -> None:
 
 def worker_default() -> bool:
     """Whether a track step should sum ahead on a worker thread (Convolution.advancer):
-    with the compiled sums, on a POSIX system, when this process may run on two processors
-    or more, unless the environment sets TRACKFMU_WORKER=0."""
+    with the compiled sums, on a POSIX system, unless the environment sets
+    TRACKFMU_WORKER=0, while this process has a processor free for one: the workers
+    already running (of every track FMU in the process, whatever its copy of this module)
+    leave one processor to the master."""
     if not WORKER_AVAILABLE or os.environ.get("TRACKFMU_WORKER", "1").strip() == "0":
         return False
     cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
-    return len(cpus) >= 2
+    running = sum(t.name == WORKER_NAME and t.is_alive() for t in threading.enumerate())
+    return running < len(cpus) - 1
 
 
 if numba is None:

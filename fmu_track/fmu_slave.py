@@ -285,13 +285,14 @@ class TrackFmu(Fmi2Slave):
     def _bind(self) -> None:
         """The quick path of do_step, where it can be taken (compiled sums, a Gauss-Seidel
         master); it leaves to the long way a step faster than the multirate sum is set up
-        for, until that has been warned of."""
+        for, until that has been warned of.  It sums ahead on a worker thread where the
+        process has a processor for one (worker_default); terminate ends it."""
         self._advance = None
         if self.conv.compiled and not self.delay and not self.failed and not self.defects:
             w = self.wheel
             self._advance = self.conv.advancer(w["force"], w["position"], w["rail_displacement"],
                                                w["rail_free_displacement"], *self._bounds, self._top_speed(),
-                                               ahead_thread=self.engine.worker_default())
+                                               ahead_thread=self.conv.threaded or self.engine.worker_default())
 
     def _top_speed(self) -> float:
         """The speed (m/s) above which a train is warned of, once: the multirate sum's."""

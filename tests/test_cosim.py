@@ -3,6 +3,7 @@ the same library objects stepped directly, the vehicle's weight, and the frequen
 moving-load solution of the core."""
 import re
 import tempfile
+import threading
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from cosim.fmu_build import build_track_fmu, build_vehicle_fmu, track_kernel
 from cosim.master import RunError, run
 from cosim.scenario import ScenarioError, load_scenario, parse_scenario
 from cosim.studies import kmh_to_ms
+from fmu_track import convolution
 from fmu_track.convolution import Convolution
 from fmu_track.fmu_interface import Sensors
 from fmu_track.moving_load import moving_loads
@@ -72,8 +74,16 @@ def test_fmpy_validate_finds_no_problem(fmus):
     assert all(u.dependencies == [] for u in md.outputs)
 
 
+def workers() -> int:
+    return sum(t.name == convolution.WORKER_NAME and t.is_alive() for t in threading.enumerate())
+
+
 def test_two_track_instances_do_not_interfere_and_match_the_library(fmus):
+    """Two instances in one process, the first summing ahead on a worker thread where the
+    process has a processor for one (the second then sums in its steps): each gives the
+    library's answer, and terminate ends the worker."""
     _, track, _ = fmus
+    expected_workers = 1 if convolution.worker_default() else 0
     a, vr = slave(track.path, "a")
     b, _ = slave(track.path, "b")
     conv = Convolution(track.kernel, 4)
@@ -92,9 +102,28 @@ def test_two_track_instances_do_not_interfere_and_match_the_library(fmus):
             ua = a.getReal([vr[f"wheel[{i}].rail_displacement"] for i in range(1, 5)])
             assert np.allclose(ua, conv.response("displacement", pos), rtol=1e-12, atol=0)
     assert b.getReal([vr["wheel[1].rail_displacement"]]) == [0.0]
+    assert workers() == expected_workers
     for f in (a, b):
         f.terminate()
         f.freeInstance()
+    assert workers() == 0
+
+
+def test_the_worker_thread_changes_nothing_but_the_time_and_ends_with_the_run(smooth_run, fmus, monkeypatch):
+    """The smooth run again with the worker thread turned off (TRACKFMU_WORKER=0): the same
+    contact forces and rail displacements to rounding; no worker outlives either run."""
+    result, _ = smooth_run
+    assert workers() == 0
+    monkeypatch.setenv("TRACKFMU_WORKER", "0")
+    assert not convolution.worker_default()
+    folder, _, _ = fmus
+    alone = run(load_scenario(folder / "smooth.toml"), show_progress=False)
+    assert alone.names == result.names
+    # Each column to 1e-9 of its peak: the car body's acceleration on a smooth rail is tiny
+    # (1e-4 m/s^2), and the rounding of 1e5 N forces moves it by 6e-11 of that.
+    scale = np.abs(result.values).max(axis=0)
+    assert np.all(np.abs(alone.values - result.values) <= 1e-9 * scale)
+    assert workers() == 0
 
 
 @pytest.mark.parametrize("case", ["nan force", "outside the track", "negative step", "other step"])
