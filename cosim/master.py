@@ -9,6 +9,7 @@ reverse of the stepping order, each passing its outputs on as it does.  With the
 stepping first, the track starts first: it takes the vehicle's static loads and wheel
 positions, and the vehicle then settles on the deflected rail.
 """
+import ctypes
 import shutil
 import time
 from collections import deque
@@ -19,12 +20,13 @@ from pathlib import Path
 import numpy as np
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2True,
-                       fmi2ValueReference, fmi2Warning)
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference,
+                       fmi2Warning)
 from fmpy.logging import addLoggerProxy
 
 from .progress import progress
 from .scenario import Scenario, ScenarioError
+from .step_loop import Plan, run_steps
 
 
 STATUS = {2: "discard", 3: "error", 4: "fatal", 5: "pending"}
@@ -206,14 +208,15 @@ def _check(scenario: Scenario, units: dict) -> None:
 
 
 class _Exchange:
-    """What one FMU reads and writes every step, in ctypes arrays made once: the step loop
-    calls the FMU's C functions directly, without fmpy's per-call conversions."""
+    """What one FMU reads and writes every step, in ctypes arrays made once; initialisation
+    calls the FMU's C functions on them directly, and the step loop (cosim.step_loop) takes
+    them over."""
 
     def __init__(self, unit: _Unit, read_vrs: list[int], write_vrs: list[int], step_inputs: int):
         self.unit = unit
         self.component = unit.slave.component
-        self._get, self._set, self._step = (getattr(unit.slave.dll, f) for f in
-                                            ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep"))
+        self._get, self._set = unit.slave.dll.fmi2GetReal, unit.slave.dll.fmi2SetReal
+        self.read_vrs, self.write_vrs = read_vrs, write_vrs
         self._read_vr = (fmi2ValueReference * len(read_vrs))(*read_vrs)
         self._read = (fmi2Real * len(read_vrs))()
         self._write_vr = (fmi2ValueReference * len(write_vrs))(*write_vrs)
@@ -230,7 +233,7 @@ class _Exchange:
         self.init_feeds = []  # the same, into parameters
         self.forecasts = []  # _Forecast, after the feeds
 
-    def _status(self, what: str, status: int) -> None:
+    def refused(self, what: str, status: int) -> None:
         if status > fmi2Warning:
             raise RunError(f"FMU '{self.unit.name}' failed in {what}: status {STATUS.get(status, status)} "
                            f"({_last_messages(self.unit.log)})")
@@ -239,7 +242,7 @@ class _Exchange:
         if self._n_read:
             status = self._get(self.component, self._read_vr, self._n_read, self._read)
             if status > fmi2Warning:
-                self._status("getReal", status)
+                self.refused("getReal", status)
 
     def connect(self, source: "_Exchange", at: np.ndarray, to: np.ndarray, scale: np.ndarray) -> None:
         """Feed source.values[at] * scale into inputs[to] before every write (into the
@@ -247,25 +250,13 @@ class _Exchange:
         step = to < self.step_inputs
         if np.any(~step):
             self.init_feeds.append((source, at[~step], to[~step], scale[~step]))
-        at, to, scale = at[step], to[step], scale[step]
-        if not to.size:
-            return
-        if np.all(scale == 1) and np.array_equal(to, np.arange(to[0], to[0] + to.size)):
-            # The common case, taken as it is into a contiguous run of inputs: one copy, from
-            # a slice when the outputs are contiguous too.
-            if np.array_equal(at, np.arange(at[0], at[0] + at.size)):
-                at = slice(int(at[0]), int(at[0]) + at.size)
-            self.feeds.append((source, at, self.inputs[to[0]:to[0] + to.size], None))
-        else:
-            self.feeds.append((source, at, to, scale))
+        if np.any(step):
+            self.feeds.append((source, at[step], to[step], scale[step]))
 
     def write(self) -> None:
         if len(self.inputs):
             for source, at, to, scale in self.feeds:
-                if scale is None:
-                    to[:] = source.values[at]
-                else:
-                    self.inputs[to] = source.values[at] * scale
+                self.inputs[to] = source.values[at] * scale
             if self.initialising:
                 for source, at, to, scale in self.init_feeds:
                     self.inputs[to] = source.values[at] * scale
@@ -275,12 +266,7 @@ class _Exchange:
             if n:
                 status = self._set(self.component, self._write_vr, n, self._write)
                 if status > fmi2Warning:
-                    self._status("setReal", status)
-
-    def step(self, t: float, h: float) -> None:
-        status = self._step(self.component, t, h, fmi2True)
-        if status > fmi2Warning:
-            self._status(f"doStep at t = {t:.6g} s", status)
+                    self.refused("setReal", status)
 
 
 class _Forecast:
@@ -309,6 +295,37 @@ class _Forecast:
             self.last = force.copy()
         compliance = self.track.values[self.compliance_at]
         inputs[self.to] = (self.track.values[self.free_at] + compliance * coming * self.force_scale) * self.scale
+
+
+def _step_plan(order: list, forecasts: list) -> Plan:
+    """The compiled loop's arrays, the FMUs in stepping order, from their state at the end
+    of initialisation."""
+    def offsets(sizes):
+        return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+
+    in_at, out_at = offsets([e.inputs.size for e in order]), offsets([e.values.size for e in order])
+    where = {id(e): u for u, e in enumerate(order)}
+    feeds, forecast_rows, last, feed_at, forecast_at = [], [], [], [0], [0]
+    for u, e in enumerate(order):
+        for source, at, to, scale in e.feeds:
+            feeds += zip(out_at[where[id(source)]] + at, in_at[u] + to, scale)
+        feed_at.append(len(feeds))
+        for f in e.forecasts:
+            track, vehicle = out_at[where[id(f.track)]], out_at[where[id(f.vehicle)]]
+            forecast_rows += zip(track + f.free_at, track + f.compliance_at, vehicle + f.force_at, f.force_scale,
+                                 in_at[u] + f.to, f.scale)
+            last += list(f.last)
+        forecast_at.append(len(forecast_rows))
+    calls = [[e.component] + [ctypes.cast(getattr(e.unit.slave.dll, name), ctypes.c_void_p).value
+                                         for name in ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep")] for e in order]
+    return Plan(np.array(calls, dtype=np.int64), np.concatenate([e.inputs for e in order]),
+                np.array([vr for e in order for vr in e.write_vrs], dtype=np.uint32), in_at,
+                np.array([e.step_inputs for e in order], dtype=np.int64),
+                np.concatenate([e.values for e in order]),
+                np.array([vr for e in order for vr in e.read_vrs], dtype=np.uint32), out_at,
+                np.array(feeds, float).reshape(-1, 3), np.array(feed_at, dtype=np.int64),
+                np.array(forecast_rows, float).reshape(-1, 6), np.array(forecast_at, dtype=np.int64),
+                np.array(last, float))
 
 
 def run(scenario: Scenario, show_progress: bool = True) -> RunResult:
@@ -361,14 +378,6 @@ def _run(scenario: Scenario, units: dict, log: "_Log", show_progress: bool) -> R
                              np.array([r.scale for r in group], float))
         io[vehicle].forecasts.append(forecast)
         forecasts.append(forecast)
-    record = [(io[f], np.array([k for k, (g, _) in enumerate(recorded) if g == f]),
-               np.array([reads[f].index(v) for g, v in recorded if g == f])) for f in units]
-    record = [r for r in record if r[1].size]
-
-    steps = scenario.steps
-    # Every value read is kept as read, one row a step per FMU; the recorded columns are
-    # picked out once at the end.
-    rows = [(exchange, np.empty((steps + 1, exchange.values.size)), columns, at) for exchange, columns, at in record]
     start = time.perf_counter()
     for entry in scenario.fmus:
         u = units[entry.name]
@@ -392,31 +401,22 @@ def _run(scenario: Scenario, units: dict, log: "_Log", show_progress: bool) -> R
     for exchange in io.values():
         exchange.initialising = False
 
-    def keep(n):
-        for exchange, kept, _, _ in rows:
-            kept[n] = exchange.values
-
-    keep(0)
-    h = scenario.step
+    # The steps: the compiled loop on flat arrays of every FMU's inputs and outputs, every
+    # value read kept, one row a step; the recorded columns are picked out at the end.
     order = [io[name] for name in scenario.order]
-    for n in progress(range(steps), f"{scenario.name}: co-simulation", show_progress):
-        t = n * h
-        if scenario.algorithm == "gauss-seidel":
-            for unit in order:
-                unit.write()
-                unit.step(t, h)
-                unit.read()
-        else:
-            for unit in order:
-                unit.write()
-            for unit in order:
-                unit.step(t, h)
-            for unit in order:
-                unit.read()
-        keep(n + 1)
+    plan = _step_plan(order, forecasts)
+    steps = scenario.steps
+    record = np.empty((steps + 1, plan.values.size))
+    record[0] = plan.values
+    chunk = max(1, steps // 200)  # a few hundred calls of the loop, between them the progress bar
+    for first in progress(range(0, steps, chunk), f"{scenario.name}: co-simulation", show_progress, chunk, steps):
+        failure = run_steps(plan, first, min(first + chunk, steps), scenario.step,
+                            scenario.algorithm == "jacobi", record)
+        if failure:
+            n, u, call, status = failure
+            order[u].refused(f"doStep at t = {n * scenario.step:.6g} s" if call == "doStep" else call, status)
+    columns = [int(plan.out_at[scenario.order.index(f)]) + reads[f].index(v) for f, v in recorded]
     wall = time.perf_counter() - start
-    out = np.empty((steps + 1, len(recorded)))
-    for _, kept, columns, at in rows:
-        out[:, columns] = kept[:, at]
+    out = record[:, columns]
     warnings = log.warnings_kept()  # errors stop the run
     return RunResult(scenario, np.arange(steps + 1) * scenario.step, names, out, wall, warnings)

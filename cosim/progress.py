@@ -3,18 +3,21 @@ import sys
 import time
 
 
-def progress(items, label: str, enabled: bool = True):
+def progress(items, label: str, enabled: bool = True, each: int = 1, total: int | None = None):
+    """Yield the items, drawing the bar; each item stands for `each` of `total` units (a
+    chunk of steps, say)."""
     items = list(items)
     n = len(items)
+    total = n * each if total is None else total
     start = time.perf_counter()
     # Redraw at most a few hundred times: a co-simulation has tens of thousands of steps.
     every = max(1, n // 200)
     for i, item in enumerate(items):
         if enabled and i % every == 0:
-            _draw(label, i, n, time.perf_counter() - start)
+            _draw(label, min(i * each, total), total, time.perf_counter() - start)
         yield item
     if enabled:
-        _draw(label, n, n, time.perf_counter() - start)
+        _draw(label, total, total, time.perf_counter() - start)
         sys.stderr.write("\n")
         sys.stderr.flush()
 
