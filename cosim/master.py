@@ -26,7 +26,7 @@ from fmpy.logging import addLoggerProxy
 
 from .progress import progress
 from .scenario import Scenario, ScenarioError
-from .step_loop import Plan, run_steps
+from .step_loop import Plan, run_steps, warm_up
 
 
 STATUS = {2: "discard", 3: "error", 4: "fatal", 5: "pending"}
@@ -330,6 +330,7 @@ def _step_plan(order: list, forecasts: list) -> Plan:
 
 def run(scenario: Scenario, show_progress: bool = True) -> RunResult:
     """Run the scenario; the FMUs are freed whatever happens."""
+    warm_up()  # the compiled step loop, before the run's clock starts
     log = _Log()
     units = _prepare(scenario, log)
     try:

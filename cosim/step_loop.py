@@ -128,6 +128,16 @@ _read = numba.njit(_read, cache=True)
 steps = numba.njit(_steps, cache=True)
 
 
+def warm_up() -> None:
+    """Compile the loop, or load it from numba's cache, before a run is timed: an empty plan
+    of the same array types."""
+    empty = np.zeros(0)
+    at = np.zeros(1, dtype=np.int64)
+    plan = Plan(np.zeros((0, 4), dtype=np.int64), empty, np.zeros(0, dtype=np.uint32), at, at[:0], empty,
+                np.zeros(0, dtype=np.uint32), at, np.zeros((0, 3)), at, np.zeros((0, 6)), at, empty)
+    run_steps(plan, 0, 1, 1.0, False, np.zeros((2, 0)))
+
+
 def run_steps(plan: Plan, first: int, last: int, h: float, jacobi: bool, record: np.ndarray) -> tuple | None:
     """Steps first .. last - 1 on the plan's arrays; None, or (step, unit, call name, status)
     of the first call refused."""
