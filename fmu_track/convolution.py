@@ -277,6 +277,7 @@ class Convolution:
         if self._worker is not None:
             self._worker()
             self._worker = None
+            self._control[1] = 0
 
     def _quiet(self) -> None:
         """Before the history changes outside a threaded step: the worker's sum finished
@@ -380,6 +381,11 @@ class WithDefects:
         self._row_2 = False  # row 2 is that of the newest push
         self._u = np.zeros(n_wheels)
         self._ahead = np.zeros_like(self._u)
+        # The main convolution's compiled step on arrays of its own (all sources in, the
+        # wheels out), made at the first advance: with a worker thread where the process
+        # has a processor for one (worker_default).
+        self._all = (np.zeros(self.main._hv.shape[1]), np.zeros(self.main._hv.shape[1]))
+        self._step = None
         # A defect's own sleeper has tables of its own (the periodic ones are the baseline chain's).
         self._own = {name for name in SUPPORT_TABLES if f"{name}_0" in defects.tables}
 
@@ -395,6 +401,7 @@ class WithDefects:
 
     def close(self) -> None:
         self.main.close()
+        self._step = None
 
     def _forces(self, forces, positions):
         """Record the wheels' forces; all forces and positions of the coming step."""
@@ -462,7 +469,14 @@ class WithDefects:
         f, x = np.asarray(forces, float), np.asarray(positions, float)
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(x))):
             raise ValueError(f"advance: forces {f.tolist()} N and positions {x.tolist()} m must be finite")
-        self.main.advance(*self._forces(f, x), self._u, self._ahead)
+        if not self.compiled:
+            self.main.advance(*self._forces(f, x), self._u, self._ahead)
+        else:
+            if self._step is None:
+                self._step = self.main.advancer(*self._all, self._u, self._ahead,
+                                                ahead_thread=self.main.threaded or worker_default())
+            self._all[0][:], self._all[1][:] = self._forces(f, x)
+            self._step()
         self._finish(displacement, free)
 
     def _finish(self, displacement, free) -> None:
@@ -957,7 +971,7 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
                             bp, lo, inv_step, out)
     free[:] = out[0]
     free_out[:] = out[0]
-    if threaded:
+    if threaded and control[0] != STOP:  # an advancer outliving close() sums in the call
         # Where the wheels will be a step after next, if they keep their acceleration.
         pre_at[:] = 6 * at - 8 * past[1] + 3 * past[0]
         control[1] = 1

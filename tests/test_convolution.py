@@ -134,11 +134,12 @@ def test_the_bound_step_is_advance_and_refuses_bad_inputs_untouched(kernel):
         bound.advance([1e5, np.nan, 1e5, 1e5], x[-1], np.zeros(4), np.zeros(4))
 
 
-def bound_run(kernel, conv, steps, threaded, jitter=0.0, push_at=None):
+def bound_run(kernel, conv, steps, threaded, jitter=0.0, push_at=None, close_at=None):
     """The wheels of wheels_run (accelerating, so the worker's guess holds) stepped by an
     advancer on arrays in place, with or without the worker thread; `jitter` (m) moves the
-    wheels off any guess, `push_at` pushes one force from outside the step there.  Returns
-    the displacements and free displacements."""
+    wheels off any guess, `push_at` pushes one force from outside the step there, `close_at`
+    ends the worker there and goes on with the same advancer.  Returns the displacements
+    and free displacements."""
     rng = np.random.default_rng(11)
     t = (np.arange(-2, steps) + 1) * kernel.dt  # and the two steps before the first, on the same path
     x = 0.5 + np.array([0.0, -2.5, -14.0, -16.5])[None, :] + (40 * t + 15 * t ** 2)[:, None]
@@ -152,6 +153,8 @@ def bound_run(kernel, conv, steps, threaded, jitter=0.0, push_at=None):
     for n in range(steps):
         if n == push_at:
             conv.push(f[n], x[n] + 0.1)
+        if n == close_at:
+            conv.close()
         forces[:], positions[:] = f[n], x[n]
         assert step()
         u[n], free[n] = u_now, free_now
@@ -184,9 +187,10 @@ def test_the_worker_thread_gives_the_step_summed_in_the_call(kernel, jitter):
 
 
 def test_the_worker_thread_ends_and_waits_for_the_history_to_change(kernel):
-    """A push from outside the step waits for the worker and drops its sum, so the next step sums in the call and gives what the step
-    without a worker gives; close() ends the thread, and so does collecting the
-    convolution."""
+    """A push from outside the step waits for the worker and drops its sum, so the next step
+    sums in the call and gives what the step without a worker gives; close() ends the
+    thread, and so does collecting the convolution; an advancer used after close() sums in
+    its calls."""
     pytest.importorskip("numba")
     import gc
     from fmu_track import convolution
@@ -210,6 +214,13 @@ def test_the_worker_thread_ends_and_waits_for_the_history_to_change(kernel):
     gc.collect()
     thread.join(timeout=10)
     assert not thread.is_alive()
+    # An advancer that outlives close() sums in its calls, as one without a worker.
+    threaded = Convolution(kernel, 4)
+    got = bound_run(kernel, threaded, steps, True, close_at=kernel.lags)
+    want = bound_run(kernel, Convolution(kernel, 4), steps, False)
+    assert threaded.steps_ahead == kernel.lags - 3 and not threaded.threaded
+    for a, b in zip(want, got):
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(a).max()
 
 
 def test_the_multirate_tail_keeps_the_plain_sum(kernel):
