@@ -365,12 +365,15 @@ class WithDefects:
     second-order term of the instantaneous compliance)."""
 
     def __init__(self, kernel, defects, positions, n_wheels: int, compiled: bool | None = None,
-                 plan: dict | None = None):
+                 plan: dict | None = None, multirate: bool | None = None):
         self.positions = np.asarray(positions, float)
         self.kernel, self.wheels = kernel, n_wheels
         # The fixed sources need no answer of their own: the wheels are the receivers.
-        self.main = Convolution(kernel, n_wheels + self.positions.size, compiled, plan=plan, receivers=n_wheels)
-        self.fixed = Convolution(defects, n_wheels, self.main.compiled, multirate=False)
+        self.main = Convolution(kernel, n_wheels + self.positions.size, compiled, multirate, plan=plan,
+                                receivers=n_wheels)
+        # The defects' forces sum their late lags over blocks too, on levels of their own.
+        fixed_plan = multirate_plan(defects, "defect_0") if self.main.multirate else None
+        self.fixed = Convolution(defects, n_wheels, self.main.compiled, self.main.multirate, plan=fixed_plan)
         self.lags, self.levels, self.compiled = self.main.lags, self.main.levels, self.main.compiled
         # Each defect's table is read at its own receiver only: one sum per defect, for this
         # step's fixed force and the next one's from the forces so far (rows of _fixed); the
@@ -728,15 +731,16 @@ def _level_fits(start: int, size: int, lags: int, earlier=None) -> bool:
             and (earlier is None or (size > earlier[1] and start >= earlier[0] + size)))
 
 
-def multirate_plan(kernel) -> dict:
+def multirate_plan(kernel, lead: str = "displacement") -> dict:
     """The multirate levels of a kernel and the tables they serve: {"levels": [[start lag,
-    block size], ..], "tables": [names]}.  The levels come from the displacement, the table
-    every step sums; a table they would sum less accurately is summed at full rate."""
+    block size], ..], "tables": [names]}.  The levels come from the `lead` table (the
+    displacement, which every step sums; a defect's force for fixed-force kernels); a
+    table they would sum less accurately is summed at full rate."""
     travel = MULTIRATE_TOP_SPEED * kernel.dt * kernel.phases.size / kernel.spacing  # cells a step
-    levels = multirate_levels(kernel.tables["displacement"], travel)
-    # (The displacement fits its own levels by construction.)
+    levels = multirate_levels(kernel.tables[lead], travel)
+    # (The lead table fits its own levels by construction.)
     tables = [name for name in kernel.tables if levels and (
-        name == "displacement" or _tail_fits(kernel.tables[name], levels, travel))]
+        name == lead or _tail_fits(kernel.tables[name], levels, travel))]
     return {"levels": [[int(start), int(size)] for start, size in levels], "tables": tables}
 
 
@@ -755,7 +759,7 @@ def _checked_plan(plan, names, lags: int) -> dict:
                              f"{list(earlier) if earlier else 'none'} (block sizes {BLOCK_SIZES}, each level a "
                              "block of its own past the one before, two blocks before the kernel's end)")
     unknown = sorted(set(tables) - set(names))
-    if unknown or (levels and "displacement" not in tables):
+    if unknown or (levels and "displacement" in names and "displacement" not in tables):
         raise ValueError(f"multirate plan: tables {tables} must be among {names} and hold the displacement")
     return {"levels": levels, "tables": tables if levels else []}
 

@@ -85,6 +85,37 @@ def test_a_load_over_hanging_ties_matches_the_exact_track(site_track, supports):
     assert error < 0.01
 
 
+def test_the_multirate_sums_of_a_track_with_defects_keep_the_plain_sums(site_track):
+    """The periodic kernels and the defects' own sum their late lags over blocks (levels of
+    their own for the defects' forces): over six memories of four wheels passing three
+    hanging ties at 50 m/s under forces with a static part and noise, the rail under the
+    wheels and the free displacement stay within 1e-3 of the peak of the plain sums
+    (measured 1.3e-4), while the ties' fixed forces reach 96 kN of the wheels' 100 kN."""
+    pytest.importorskip("numba")
+    track = with_hanging_ties(site_track, [0, 1, 2], ballast_stiffness=7e3)
+    kernel = build_kernel(site_track, 5e-4, phases=8, reach=8.0)
+    defects = build_defect_kernel(track, kernel)
+    at = defect_supports(track) * track.spacing
+    runs = []
+    for multirate in (True, False):
+        conv = WithDefects(kernel, defects, at, 4, multirate=multirate)
+        assert bool(conv.fixed.levels) == multirate and bool(conv.main.levels) == multirate
+        rng = np.random.default_rng(9)
+        steps = 6 * kernel.lags
+        x = at[0] - 6.0 + np.array([0.0, -2.85, -10.7, -13.6])
+        u, free, out, fixed = np.zeros(4), np.zeros(4), [], []
+        conv.start(np.stack([x - 2 * 50 * kernel.dt, x - 50 * kernel.dt]), x, u, free)
+        for n in range(steps):
+            conv.advance(1e5 * (1 + 0.3 * rng.standard_normal(4)), x + 50 * n * kernel.dt, u, free)
+            out.append(np.concatenate([u, free]))
+            fixed.append(np.abs(conv.fixed_forces()).max())
+        runs.append(np.array(out))
+        conv.close()
+    assert max(fixed) > 0.5 * 1e5  # the ties take part
+    blocks, plain = runs
+    assert np.abs(blocks - plain).max() <= 1e-3 * np.abs(plain).max()
+
+
 def test_a_stiff_pad_converges_on_the_exact_track_at_second_order(site_track):
     """A stiffer pad reacts within the step (its dashpot on the rail's velocity), which the
     fixed force held over the step follows at second order: 28, 13 and 2.7 % of the
