@@ -193,6 +193,8 @@ def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sens
         "multirate": convolution.multirate_plan(kernel),
         "defects": (overridden * kernel.spacing).tolist(),
     }
+    if defects is not None:
+        config["defects_multirate"] = convolution.defect_plan(defects)
     files = {
         f"{model_id}_config.json": json.dumps(config, indent=1).encode(),
         f"{model_id}_kernel.npz": _saved(kernel),

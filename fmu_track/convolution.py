@@ -365,14 +365,16 @@ class WithDefects:
     second-order term of the instantaneous compliance)."""
 
     def __init__(self, kernel, defects, positions, n_wheels: int, compiled: bool | None = None,
-                 plan: dict | None = None, multirate: bool | None = None):
+                 plan: dict | None = None, multirate: bool | None = None, fixed_plan: dict | None = None):
         self.positions = np.asarray(positions, float)
         self.kernel, self.wheels = kernel, n_wheels
         # The fixed sources need no answer of their own: the wheels are the receivers.
         self.main = Convolution(kernel, n_wheels + self.positions.size, compiled, multirate, plan=plan,
                                 receivers=n_wheels)
-        # The defects' forces sum their late lags over blocks too, on levels of their own.
-        fixed_plan = multirate_plan(defects, "defect_0") if self.main.multirate else None
+        # The defects' forces sum their late lags over blocks too, on levels of their own
+        # (`fixed_plan`, defect_plan(defects) when not given).
+        if self.main.multirate and fixed_plan is None:
+            fixed_plan = defect_plan(defects)
         self.fixed = Convolution(defects, n_wheels, self.main.compiled, self.main.multirate, plan=fixed_plan)
         self.lags, self.levels, self.compiled = self.main.lags, self.main.levels, self.main.compiled
         # Each defect's table is read at its own receiver only: one sum per defect, for this
@@ -695,18 +697,20 @@ def _tail_deviation(table: np.ndarray, size: int, travel: float = 0.0, path=None
     return np.cumsum(deviation[:, ::-1], axis=1)[:, ::-1].max(axis=0) / reference
 
 
-def multirate_levels(table: np.ndarray, travel: float = 0.0,
-                     tolerance: float = MULTIRATE_TOLERANCE) -> list[tuple[int, int]]:
-    """The levels (start lag index, block size) that sum `table` (phases, offsets, lags)
-    at the least cost and keep its deviation from the block lines, with a source moving
-    `travel` cells a step, below `tolerance`; [] when no level pays."""
-    lags = table.shape[-1]
+def multirate_levels(table, travel: float = 0.0, tolerance: float = MULTIRATE_TOLERANCE) -> list[tuple[int, int]]:
+    """The levels (start lag index, block size) that sum `table` (phases, offsets, lags), or
+    each of a list of tables of the same lags, at the least cost and keep its deviation
+    from the block lines, with a source moving `travel` cells a step, below `tolerance`;
+    [] when no level pays."""
+    tables = list(table) if isinstance(table, (list, tuple)) else [table]
+    lags = tables[0].shape[-1]
     candidates = []
-    path = _along_path(table) if travel else None  # once for every block size: soil kernels are large
+    paths = [_along_path(t) if travel else None for t in tables]  # once for every block size: soil kernels are large
     for size in BLOCK_SIZES:
         if 4 * size > lags:
             break
-        below = np.flatnonzero(_tail_deviation(table, size, travel, path) <= tolerance)
+        deviation = np.max([_tail_deviation(t, size, travel, p) for t, p in zip(tables, paths)], axis=0)
+        below = np.flatnonzero(deviation <= tolerance)
         if below.size:
             start = max(int(below[0]) * size, size)
             if _level_fits(start, size, lags):
@@ -731,17 +735,23 @@ def _level_fits(start: int, size: int, lags: int, earlier=None) -> bool:
             and (earlier is None or (size > earlier[1] and start >= earlier[0] + size)))
 
 
-def multirate_plan(kernel, lead: str = "displacement") -> dict:
+def multirate_plan(kernel, lead=("displacement",)) -> dict:
     """The multirate levels of a kernel and the tables they serve: {"levels": [[start lag,
-    block size], ..], "tables": [names]}.  The levels come from the `lead` table (the
-    displacement, which every step sums; a defect's force for fixed-force kernels); a
+    block size], ..], "tables": [names]}.  The levels come from the `lead` tables (the
+    displacement, which every step sums; the defects' forces for fixed-force kernels); a
     table they would sum less accurately is summed at full rate."""
     travel = MULTIRATE_TOP_SPEED * kernel.dt * kernel.phases.size / kernel.spacing  # cells a step
-    levels = multirate_levels(kernel.tables[lead], travel)
-    # (The lead table fits its own levels by construction.)
+    levels = multirate_levels([kernel.tables[name] for name in lead], travel)
+    # (The lead tables fit their own levels by construction.)
     tables = [name for name in kernel.tables if levels and (
-        name == lead or _tail_fits(kernel.tables[name], levels, travel))]
+        name in lead or _tail_fits(kernel.tables[name], levels, travel))]
     return {"levels": [[int(start), int(size)] for start, size in levels], "tables": tables}
+
+
+def defect_plan(defects) -> dict:
+    """multirate_plan of a track's fixed-force kernels (fmu_track.defects), the levels from
+    every defect's force."""
+    return multirate_plan(defects, [name for name in defects.tables if name.startswith("defect_")])
 
 
 def _checked_plan(plan, names, lags: int) -> dict:

@@ -132,7 +132,8 @@ class TrackFmu(Fmi2Slave):
         if self.defects:
             # Overridden supports are fixed sources on the periodic kernels.
             self.conv = self.engine.WithDefects(self.kernel, _Kernel(resources / f"{name}_defects.npz"), self.defects,
-                                                self.n, plan=config.get("multirate"))
+                                                self.n, plan=config.get("multirate"),
+                                                fixed_plan=config.get("defects_multirate"))
         else:
             self.conv = self.engine.Convolution(self.kernel, self.n, plan=config.get("multirate"))
         self.engine.warm_up(self.n)  # compile now, not in the master's first steps

@@ -90,7 +90,7 @@ def test_the_multirate_sums_of_a_track_with_defects_keep_the_plain_sums(site_tra
     their own for the defects' forces): over six memories of four wheels passing three
     hanging ties at 50 m/s under forces with a static part and noise, the rail under the
     wheels and the free displacement stay within 1e-3 of the peak of the plain sums
-    (measured 1.3e-4), while the ties' fixed forces reach 96 kN of the wheels' 100 kN."""
+    (measured 1.4e-4), while the ties' fixed forces reach 96 kN of the wheels' 100 kN."""
     pytest.importorskip("numba")
     track = with_hanging_ties(site_track, [0, 1, 2], ballast_stiffness=7e3)
     kernel = build_kernel(site_track, 5e-4, phases=8, reach=8.0)
