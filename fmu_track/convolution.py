@@ -356,7 +356,7 @@ class WithDefects:
     """The convolution of a track with local defects: the periodic kernels carry the wheels
     and, at the defects, fixed forces that follow from the wheels' forces through the
     defects' own kernels (fmu_track.defects).  The same calls as Convolution, on the
-    wheels alone; no compiled advancer (each step makes a few calls of each sum).
+    wheels alone.
 
     The free displacement (advance, and the displacement one or two steps ahead) includes
     the fixed forces of the steps to come as the forces so far make them; what the coming
@@ -404,9 +404,43 @@ class WithDefects:
         self._fixed[:] = 0.0
         self._row_2 = True
 
+    @property
+    def threaded(self) -> bool:
+        return self.main.threaded
+
     def close(self) -> None:
         self.main.close()
         self._step = None
+
+    def advancer(self, forces, positions, displacement, free, start: float = -math.inf, end: float = math.inf,
+                 top_speed: float = math.inf, ahead_thread: bool = False):
+        """advance() as one compiled call on these arrays in place, as
+        Convolution.advancer (the same refusals, and the worker thread for the main
+        convolution's long sum): the fixed forces, the main step and what the next step's
+        fixed forces add to the free displacement."""
+        n = self.wheels
+        for a in (forces, positions, displacement, free):
+            if not (type(a) is np.ndarray and a.dtype == float and a.shape == (n,) and a.flags.c_contiguous):
+                raise ValueError(f"advancer: C-ordered float arrays of {n} values")
+        main = self.main.advancer(*self._all, self._u, self._ahead, start, end, top_speed, ahead_thread)
+        f, t = self.fixed, self.fixed._tail
+        tables = [f._index[f"defect_{k}"] for k in range(self.positions.size)]
+        in_tail = np.array([bool(f.levels) and k in f._tail_tables for k in tables])
+        fixed = (f._tables, t.tables, f._hv, f._hp, f._state, f._lo, f._inv_step, f.kernel.spacing, t.levels, t.head,
+                 t.sums, t.v, t.p)
+        m = self.main
+        periodic = (m._tables, m._index["displacement"], m._lo, m._inv_step, m.kernel.spacing, m._free_state)
+        bounds = np.array([start, end, top_speed * self.kernel.dt], float)  # as the main step's
+        step = functools.partial(_defects_compiled, forces, positions, bounds, m._past, self.positions,
+                                 np.array(tables, dtype=np.int64), in_tail, self._fixed, fixed, *self._all,
+                                 self._u, self._ahead, main.args, periodic, displacement, free)
+
+        def advance() -> bool:
+            taken = step()
+            if taken:
+                self._row_2 = False
+            return taken
+        return advance
 
     def _forces(self, forces, positions):
         """Record the wheels' forces; all forces and positions of the coming step."""
@@ -513,6 +547,15 @@ class _TinyKernel:
         self.tables = {name: np.broadcast_to(decay, (2, 9, lags)).copy() for name in ("displacement", "velocity")}
 
 
+class _TinyDefects:
+    """Fixed-force kernels of the right kinds and shapes for _TinyKernel, for warm_up."""
+
+    def __init__(self, lags: int = 256):
+        self.dt, self.spacing = 1e-3, 0.5
+        self.phases, self.offsets = np.zeros(1), np.linspace(-2.0, 2.0, 9)
+        self.tables = {"defect_0": 0.01 * _TinyKernel(lags).tables["displacement"][:1]}
+
+
 def warm_up(n_sources: int) -> None:
     """Compile the loops of the compiled sum, or load them from numba's cache, on a small
     kernel: the first step of a run then costs what the others do (compiling takes some
@@ -537,6 +580,15 @@ def warm_up(n_sources: int) -> None:
             positions[:] = x + 0.01 * n
             step()
         conv.close()
+    defects = WithDefects(_TinyKernel(), _TinyDefects(), [0.25], n_sources)
+    positions = np.zeros(n_sources)
+    for threaded in (False, True) if WORKER_AVAILABLE else (False,):
+        step = defects.advancer(f, positions, u, free, ahead_thread=threaded)
+        defects.start(np.stack([x - 0.02, x - 0.01]), x, u, free)
+        for n in range(8):
+            positions[:] = x + 0.01 * n
+            step()
+        defects.close()
 
 
 def _sum_numpy(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, moment, stride) -> None:
@@ -997,6 +1049,58 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
     return True
 
 
+def _defects_loop(forces, positions, bounds, past, at, tables, in_tail, rows, fixed, all_forces, all_positions, u,
+                  ahead, main, periodic, displacement, free) -> bool:
+    """WithDefects.advance as one compiled call: the wheels' forces into the defects' own
+    convolution (`fixed`), each defect's force over this step and the next (rows[0], rows[1]),
+    the main convolution's step (`main`, Convolution.advancer's arguments, on all_forces and
+    all_positions) and the next step's fixed forces' one-step response at the wheels' free
+    positions.  False, with nothing done, for the inputs the main step refuses."""
+    nw, nd = forces.size, at.size
+    for j in range(nw):
+        if not (math.isfinite(forces[j]) and bounds[0] <= positions[j] <= bounds[1]
+                and abs(positions[j] - past[1, j]) <= bounds[2]):
+            return False
+    ftables, fcoarse, fhv, fhp, fstate, flo, finv, fspacing, flevels, fbhead, fsums, fbv, fbp = fixed
+    flags, f_phase = fhv.shape[2] // 2, ftables.shape[1]
+    head = (fstate[0] - 1) % flags
+    fstate[0], fstate[1] = head, fstate[1] + 1
+    for j in range(nw):
+        for c in (head, head + flags):
+            _entry_compiled(positions[j], forces[j], fspacing, f_phase, finv, fhv, fhp, j, c)
+    steps = fstate[1]
+    _push_compiled(positions, forces, steps, flevels, fbhead, fsums, fbv, fbp, fspacing, f_phase, finv)
+    x1, out = np.zeros(1), np.zeros((1, 1))
+    which, lag = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    for k in range(nd):
+        x1[0], which[0] = at[k], tables[k]
+        for a in range(2):
+            lag[0], out[0, 0] = a, 0.0
+            if in_tail[k]:
+                _multirate_compiled(ftables, fcoarse, which, lag, x1, fhv, fhp, head, steps, flevels, fbhead, fbv,
+                                    fbp, flo, finv, out)
+            else:
+                _sum_compiled(ftables, which, lag, x1, fhv, fhp, head, min(steps, flags), flo, finv, out, 0, 1)
+            rows[a, k] = out[0, 0]
+    for j in range(nw):
+        all_forces[j], all_positions[j] = forces[j], positions[j]
+    for k in range(nd):
+        all_forces[nw + k], all_positions[nw + k] = rows[0, k], at[k]
+    if not _advance_compiled(*main):
+        return False  # not reached: the wheels passed the same tests, and the fixed forces are finite
+    mtables, table, lo, inv_step, spacing, free_state = periodic
+    hv, hp = np.zeros((3, nd, 1)), np.zeros((2, nd, 1), dtype=np.int64)
+    for k in range(nd):
+        _entry_compiled(at[k], rows[1, k], spacing, mtables.shape[1], inv_step, hv, hp, k, 0)
+    coming = np.zeros((1, nw))
+    which[0], lag[0] = table, 0
+    _sum_compiled(mtables, which, lag, free_state[1:], hv, hp, 0, 1, lo, inv_step, coming, 0, 1)
+    for j in range(nw):
+        displacement[j] = u[j]
+        free[j] = ahead[j] + coming[0, j]
+    return True
+
+
 def _sum_ahead(control, tables, coarse, table, hv, hp, state, levels, bhead, bv, bp, lo, inv_step, at, pre) -> None:
     """The worker thread's loop, until told to stop: on each request the free
     displacement at `at` two steps after the newest, from the forces recorded so far, into
@@ -1069,6 +1173,8 @@ else:
 
 _advance_compiled = None if numba is None else numba.njit(
     _advance_loop, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")
+_defects_compiled = None if numba is None else numba.njit(
+    _defects_loop, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")
 
 
 # --- the worker's handshake ----------------------------------------------------------

@@ -289,7 +289,7 @@ class TrackFmu(Fmi2Slave):
         for, until that has been warned of.  It sums ahead on a worker thread where the
         process has a processor for one (worker_default); terminate ends it."""
         self._advance = None
-        if self.conv.compiled and not self.delay and not self.failed and not self.defects:
+        if self.conv.compiled and not self.delay and not self.failed:
             w = self.wheel
             self._advance = self.conv.advancer(w["force"], w["position"], w["rail_displacement"],
                                                w["rail_free_displacement"], *self._bounds, self._top_speed(),

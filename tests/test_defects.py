@@ -116,6 +116,71 @@ def test_the_multirate_sums_of_a_track_with_defects_keep_the_plain_sums(site_tra
     assert np.abs(blocks - plain).max() <= 1e-3 * np.abs(plain).max()
 
 
+@pytest.mark.parametrize("threaded", [False, True])
+def test_the_compiled_step_of_a_track_with_defects_is_its_advance(site_track, threaded):
+    """What the track FMU calls every step: WithDefects.advancer on arrays in place gives
+    advance()'s displacements, free displacements and fixed forces to rounding (with the
+    worker thread summing the main convolution ahead, or not); a force that is not finite
+    or a wheel outside the bounds leaves everything as it was."""
+    pytest.importorskip("numba")
+    from fmu_track import convolution
+    if threaded and not convolution.WORKER_AVAILABLE:
+        pytest.skip("the worker thread is POSIX only")
+    track = with_hanging_ties(site_track, [0, 1, 2], ballast_stiffness=7e3)
+    kernel = build_kernel(site_track, 5e-4, phases=8, reach=8.0)
+    defects = build_defect_kernel(track, kernel)
+    at = defect_supports(track) * track.spacing
+    plain, bound = WithDefects(kernel, defects, at, 4), WithDefects(kernel, defects, at, 4)
+    forces, positions, u_now, free_now = (np.zeros(4) for _ in range(4))
+    step = bound.advancer(forces, positions, u_now, free_now, -60.0, 60.0, ahead_thread=threaded)
+    rng = np.random.default_rng(12)
+    x = at[0] - 6.0 + np.array([0.0, -2.85, -10.7, -13.6])
+    before = np.stack([x - 2 * 40 * kernel.dt, x - 40 * kernel.dt])
+    u, free = np.zeros(4), np.zeros(4)
+    for conv in (plain, bound):
+        conv.start(before, x, u, free)
+    for n in range(3 * kernel.lags):
+        f = 1e5 * (1 + 0.3 * rng.standard_normal(4))
+        plain.advance(f, x + (40 * n + 5 * n * n * kernel.dt) * kernel.dt, u, free)
+        forces[:], positions[:] = f, x + (40 * n + 5 * n * n * kernel.dt) * kernel.dt
+        assert step()
+        scale = np.abs(u).max()
+        assert np.abs(u_now - u).max() <= 1e-12 * scale and np.abs(free_now - free).max() <= 1e-12 * scale
+        for ahead in (0, 1, 2):
+            assert np.allclose(bound.fixed_forces(ahead), plain.fixed_forces(ahead), rtol=1e-12, atol=1e-9)
+    state = [a.copy() for a in (bound.main._hv, bound.fixed._hv, bound.fixed._state, bound._fixed)]
+    for bad_force, bad_position in ((np.nan, 30.0), (1e5, 60.5)):
+        forces[:], positions[:] = 1e5, positions + 40 * kernel.dt
+        forces[2], positions[1] = bad_force, bad_position
+        assert not step()
+        for before, now in zip(state, (bound.main._hv, bound.fixed._hv, bound.fixed._state, bound._fixed)):
+            assert np.array_equal(before, now)
+    for conv in (plain, bound):
+        conv.close()
+
+
+def test_warm_up_compiles_the_step_of_a_track_with_defects(site_track):
+    """The track FMU warms its loops up on small kernels, those of defects among them: a
+    run over hanging ties then finds its compiled step already compiled."""
+    pytest.importorskip("numba")
+    from fmu_track import convolution
+    convolution.warm_up(4)
+    names = ("_defects_compiled", "_advance_compiled", "_multirate_compiled", "_sum_compiled")
+    compiled = {name: len(getattr(convolution, name).signatures) for name in names}
+    track = with_hanging_ties(site_track, [0], ballast_stiffness=7e3)
+    kernel = build_kernel(site_track, 5e-4, phases=8, reach=8.0)
+    conv = WithDefects(kernel, build_defect_kernel(track, kernel), defect_supports(track) * track.spacing, 4)
+    forces, positions, u, free = np.full(4, 1e5), np.zeros(4), np.zeros(4), np.zeros(4)
+    step = conv.advancer(forces, positions, u, free)
+    x = np.array([-3.0, -5.85, -13.7, -16.6])
+    conv.start(np.stack([x - 0.04, x - 0.02]), x, u, free)
+    for n in range(kernel.lags + 10):
+        positions[:] = x + 0.02 * n
+        assert step()
+    conv.close()
+    assert {name: len(getattr(convolution, name).signatures) for name in names} == compiled
+
+
 def test_a_stiff_pad_converges_on_the_exact_track_at_second_order(site_track):
     """A stiffer pad reacts within the step (its dashpot on the rail's velocity), which the
     fixed force held over the step follows at second order: 28, 13 and 2.7 % of the
