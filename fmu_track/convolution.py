@@ -386,11 +386,8 @@ class WithDefects:
         self._row_2 = False  # row 2 is that of the newest push
         self._u = np.zeros(n_wheels)
         self._ahead = np.zeros_like(self._u)
-        # The main convolution's compiled step on arrays of its own (all sources in, the
-        # wheels out), made at the first advance: with a worker thread where the process
-        # has a processor for one (worker_default).
+        # All sources' forces and positions, which advancer()'s main step reads.
         self._all = (np.zeros(self.main._hv.shape[1]), np.zeros(self.main._hv.shape[1]))
-        self._step = None
         # A defect's own sleeper has tables of its own (the periodic ones are the baseline chain's).
         self._own = {name for name in SUPPORT_TABLES if f"{name}_0" in defects.tables}
 
@@ -410,7 +407,6 @@ class WithDefects:
 
     def close(self) -> None:
         self.main.close()
-        self._step = None
 
     def advancer(self, forces, positions, displacement, free, start: float = -math.inf, end: float = math.inf,
                  top_speed: float = math.inf, ahead_thread: bool = False):
@@ -508,14 +504,7 @@ class WithDefects:
         f, x = np.asarray(forces, float), np.asarray(positions, float)
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(x))):
             raise ValueError(f"advance: forces {f.tolist()} N and positions {x.tolist()} m must be finite")
-        if not self.compiled:
-            self.main.advance(*self._forces(f, x), self._u, self._ahead)
-        else:
-            if self._step is None:
-                self._step = self.main.advancer(*self._all, self._u, self._ahead,
-                                                ahead_thread=self.main.threaded or worker_default())
-            self._all[0][:], self._all[1][:] = self._forces(f, x)
-            self._step()
+        self.main.advance(*self._forces(f, x), self._u, self._ahead)
         self._finish(displacement, free)
 
     def _finish(self, displacement, free) -> None:
@@ -1061,6 +1050,9 @@ def _defects_loop(forces, positions, bounds, past, at, tables, in_tail, rows, fi
         if not (math.isfinite(forces[j]) and bounds[0] <= positions[j] <= bounds[1]
                 and abs(positions[j] - past[1, j]) <= bounds[2]):
             return False
+    for k in range(nd):
+        if not bounds[0] <= at[k] <= bounds[1]:
+            return False  # as the main step would, before anything is pushed
     ftables, fcoarse, fhv, fhp, fstate, flo, finv, fspacing, flevels, fbhead, fsums, fbv, fbp = fixed
     flags, f_phase = fhv.shape[2] // 2, ftables.shape[1]
     head = (fstate[0] - 1) % flags
@@ -1087,7 +1079,7 @@ def _defects_loop(forces, positions, bounds, past, at, tables, in_tail, rows, fi
     for k in range(nd):
         all_forces[nw + k], all_positions[nw + k] = rows[0, k], at[k]
     if not _advance_compiled(*main):
-        return False  # not reached: the wheels passed the same tests, and the fixed forces are finite
+        return False  # not reached: the sources passed the same tests, and the fixed forces are finite
     mtables, table, lo, inv_step, spacing, free_state = periodic
     hv, hp = np.zeros((3, nd, 1)), np.zeros((2, nd, 1), dtype=np.int64)
     for k in range(nd):

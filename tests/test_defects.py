@@ -120,8 +120,8 @@ def test_the_multirate_sums_of_a_track_with_defects_keep_the_plain_sums(site_tra
 def test_the_compiled_step_of_a_track_with_defects_is_its_advance(site_track, threaded):
     """What the track FMU calls every step: WithDefects.advancer on arrays in place gives
     advance()'s displacements, free displacements and fixed forces to rounding (with the
-    worker thread summing the main convolution ahead, or not); a force that is not finite
-    or a wheel outside the bounds leaves everything as it was."""
+    worker thread summing the main convolution ahead, or not); a force that is not finite,
+    a wheel outside the bounds or a defect beyond them leaves everything as it was."""
     pytest.importorskip("numba")
     from fmu_track import convolution
     if threaded and not convolution.WORKER_AVAILABLE:
@@ -153,10 +153,16 @@ def test_the_compiled_step_of_a_track_with_defects_is_its_advance(site_track, th
         forces[:], positions[:] = 1e5, positions + 40 * kernel.dt
         forces[2], positions[1] = bad_force, bad_position
         assert not step()
-        for before, now in zip(state, (bound.main._hv, bound.fixed._hv, bound.fixed._state, bound._fixed)):
-            assert np.array_equal(before, now)
+        for kept, now in zip(state, (bound.main._hv, bound.fixed._hv, bound.fixed._state, bound._fixed)):
+            assert np.array_equal(kept, now)
     for conv in (plain, bound):
         conv.close()
+    # A defect beyond the modelled track: refused before anything is recorded.
+    short = WithDefects(kernel, defects, at, 4)
+    step = short.advancer(forces, positions, u_now, free_now, -60.0, at[-1] - 0.1)
+    short.start(np.stack([x - 2 * 40 * kernel.dt, x - 40 * kernel.dt]), x, u, free)
+    forces[:], positions[:] = 1e5, x
+    assert not step() and short.fixed.steps == 0 and short.main.steps == 0
 
 
 def test_warm_up_compiles_the_step_of_a_track_with_defects(site_track):
