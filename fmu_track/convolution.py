@@ -628,6 +628,10 @@ def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, mo
     s1 = lags1
     s0 = n_offset1 * lags1
     flat = tables.reshape(-1)
+    nr = x.size
+    cells, near, total = np.empty(nr), np.empty(nr, dtype=np.int64), np.empty(nr)
+    for r in range(nr):
+        cells[r] = (x[r] - lo) * inv_step
     for j in range(hv.shape[1]):
         # One source's history as contiguous 1-D views: the compiler then streams them.
         C, A, B = hv[0, j, head:head + rows], hv[1, j, head:head + rows], hv[2, j, head:head + rows]
@@ -635,38 +639,45 @@ def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, mo
         low, high = C[0], C[0]
         for m in range(rows):
             low, high = min(low, C[m]), max(high, C[m])
-        for r in range(x.size):
-            xr = (x[r] - lo) * inv_step
-            if xr - high > last + 1 or xr - low < 0.0:
-                continue  # this pair never comes within the kernel's reach
-            for q in range(which.size):
-                a = ahead[q]
-                base = which[q] * n_phase * s0 + a
-                total = 0.0
-                # Two loops, not a test in one: the full-rate loop is the hot one.
-                if moment == 0:
-                    for m in range(min(rows, lags1 - 1 - a)):  # lags beyond the kernel add nothing
-                        s = xr - C[m]
+        k = 0  # the receivers this source ever comes within the kernel's reach of
+        for r in range(nr):
+            if not (cells[r] - high > last + 1 or cells[r] - low < 0.0):
+                near[k] = r
+                k += 1
+        if k == 0:
+            continue
+        for q in range(which.size):
+            a = ahead[q]
+            base = which[q] * n_phase * s0 + a
+            for e in range(k):
+                total[e] = 0.0
+            # A lag's history values serve every receiver near (the inner loop); two loops,
+            # not a test in one: the full-rate loop is the hot one.
+            if moment == 0:
+                for m in range(min(rows, lags1 - 1 - a)):  # lags beyond the kernel add nothing
+                    c, fa, fb = C[m], A[m], B[m]
+                    r0, r1 = base + P0[m] * s0 + m, base + P1[m] * s0 + m
+                    for e in range(k):
+                        s = cells[near[e]] - c
                         if s < 0.0 or s >= last + 1:
                             continue
                         i = int(s)
                         w = s - i
-                        b0 = base + P0[m] * s0 + i * s1 + m
-                        b1 = base + P1[m] * s0 + i * s1 + m
+                        b0, b1 = r0 + i * s1, r1 + i * s1
                         t0, t1 = flat[b0], flat[b1]
-                        total += A[m] * (t0 + w * (flat[b0 + s1] - t0)) + B[m] * (t1 + w * (flat[b1 + s1] - t1))
-                else:
-                    for m in range(min(rows, (lags1 - 2 - a) // stride + 1)):
-                        s = xr - C[m]
+                        total[e] += fa * (t0 + w * (flat[b0 + s1] - t0)) + fb * (t1 + w * (flat[b1 + s1] - t1))
+            else:
+                for m in range(min(rows, (lags1 - 2 - a) // stride + 1)):
+                    c, fa, fb, ga, gb = C[m], A[m], B[m], hv[3, j, head + m], hv[4, j, head + m]
+                    r0, r1 = base + P0[m] * s0 + m * stride, base + P1[m] * s0 + m * stride
+                    for e in range(k):
+                        s = cells[near[e]] - c
                         if s < 0.0 or s >= last + 1:
                             continue
                         i = int(s)
-                        w = s - i
-                        b0 = base + P0[m] * s0 + i * s1 + m * stride
-                        b1 = base + P1[m] * s0 + i * s1 + m * stride
-                        total += _block_term(flat, b0, b1, s1, moment, w, A[m], B[m], hv[3, j, head + m],
-                                             hv[4, j, head + m])
-                out[q, r] += total
+                        total[e] += _block_term(flat, r0 + i * s1, r1 + i * s1, s1, moment, s - i, fa, fb, ga, gb)
+            for e in range(k):
+                out[q, near[e]] += total[e]
 
 
 def _block_term(flat, b0, b1, s1, moment, w, fa, fb, ga, gb) -> float:
