@@ -560,24 +560,17 @@ def warm_up(n_sources: int) -> None:
     conv.responses(x, [("displacement", 0), ("velocity", 1)])
     conv.newest("displacement", x)
     conv.push(f, x)
-    if WORKER_AVAILABLE:
-        conv = Convolution(_TinyKernel(), n_sources)
-        positions = np.zeros(n_sources)
-        step = conv.advancer(f, positions, u, free, ahead_thread=True)
-        conv.start(np.stack([x - 0.02, x - 0.01]), x, u, free)
-        for n in range(8):
-            positions[:] = x + 0.01 * n
-            step()
-        conv.close()
-    defects = WithDefects(_TinyKernel(), _TinyDefects(), [0.25], n_sources)
     positions = np.zeros(n_sources)
-    for threaded in (False, True) if WORKER_AVAILABLE else (False,):
-        step = defects.advancer(f, positions, u, free, ahead_thread=threaded)
-        defects.start(np.stack([x - 0.02, x - 0.01]), x, u, free)
-        for n in range(8):
-            positions[:] = x + 0.01 * n
-            step()
-        defects.close()
+    # The compiled steps of both kinds of track, with the worker thread and without.
+    threads = (False, True) if WORKER_AVAILABLE else (False,)
+    for conv in (Convolution(_TinyKernel(), n_sources), WithDefects(_TinyKernel(), _TinyDefects(), [0.25], n_sources)):
+        for threaded in threads:
+            step = conv.advancer(f, positions, u, free, ahead_thread=threaded)
+            conv.start(np.stack([x - 0.02, x - 0.01]), x, u, free)
+            for n in range(8):
+                positions[:] = x + 0.01 * n
+                step()
+            conv.close()
 
 
 def _sum_numpy(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, moment, stride) -> None:
@@ -977,6 +970,19 @@ _sum_compiled = None if numba is None else numba.njit(
     cache=__name__ == "fmu_track.convolution")
 
 
+def _record(positions, forces, n_phase, hv, hp, state, spacing, inv_step, levels, bhead, sums, bv, bp):
+    """A step's forces at their positions into the history (state: its head column and the
+    steps recorded) and into the levels' open blocks; the new head and step count."""
+    lags = hv.shape[2] // 2
+    head = (state[0] - 1) % lags
+    state[0], state[1] = head, state[1] + 1
+    for j in range(positions.size):
+        for c in (head, head + lags):
+            _entry_compiled(positions[j], forces[j], spacing, n_phase, inv_step, hv, hp, j, c)
+    _push_compiled(positions, forces, state[1], levels, bhead, sums, bv, bp, spacing, n_phase, inv_step)
+    return head, state[1]
+
+
 def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step, spacing, past, free_state, free,
                   same, displacement, free_out, bounds, coarse, levels, sum_levels, bhead, sums, bv, bp, control,
                   pre_at, pre) -> bool:
@@ -988,7 +994,7 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
     With a worker (`control` not empty) the free displacement is the worker's sum `pre`,
     taken at `pre_at` before the step, plus the step's own forces, when the wheels' next
     positions are those it guessed; the call ends by handing it the next guess."""
-    n, lags = positions.size, hv.shape[2] // 2
+    n = positions.size
     nr = past.shape[1]
     threaded = control.size > 0
     if threaded:
@@ -997,14 +1003,8 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
         if not (math.isfinite(forces[j]) and bounds[0] <= positions[j] <= bounds[1]
                 and (j >= nr or abs(positions[j] - past[1, j]) <= bounds[2])):
             return False
-    n_phase = tables.shape[1]
-    head = (state[0] - 1) % lags
-    state[0], state[1] = head, state[1] + 1
-    for j in range(n):
-        for c in (head, head + lags):
-            _entry_compiled(positions[j], forces[j], spacing, n_phase, inv_step, hv, hp, j, c)
-    steps = state[1]
-    _push_compiled(positions, forces, steps, levels, bhead, sums, bv, bp, spacing, n_phase, inv_step)
+    head, steps = _record_compiled(positions, forces, tables.shape[1], hv, hp, state, spacing, inv_step, levels,
+                                   bhead, sums, bv, bp)
     which = np.full(1, table, dtype=np.int64)
     now, later = np.zeros(1, dtype=np.int64), np.ones(1, dtype=np.int64)
     reuse = free_state[0] != 0.0
@@ -1065,14 +1065,9 @@ def _defects_loop(forces, positions, bounds, past, at, tables, in_tail, rows, fi
         if not bounds[0] <= at[k] <= bounds[1]:
             return False  # as the main step would, before anything is pushed
     ftables, fcoarse, fhv, fhp, fstate, flo, finv, fspacing, flevels, fbhead, fsums, fbv, fbp = fixed
-    flags, f_phase = fhv.shape[2] // 2, ftables.shape[1]
-    head = (fstate[0] - 1) % flags
-    fstate[0], fstate[1] = head, fstate[1] + 1
-    for j in range(nw):
-        for c in (head, head + flags):
-            _entry_compiled(positions[j], forces[j], fspacing, f_phase, finv, fhv, fhp, j, c)
-    steps = fstate[1]
-    _push_compiled(positions, forces, steps, flevels, fbhead, fsums, fbv, fbp, fspacing, f_phase, finv)
+    head, steps = _record_compiled(positions, forces, ftables.shape[1], fhv, fhp, fstate, fspacing, finv, flevels,
+                                   fbhead, fsums, fbv, fbp)
+    flags = fhv.shape[2] // 2
     x1, out = np.zeros(1), np.zeros((1, 1))
     which, lag = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
     for k in range(nd):
@@ -1168,11 +1163,11 @@ def worker_default() -> bool:
 
 
 if numba is None:
-    _aligned_compiled = _entry_compiled = _push_compiled = _multirate_compiled = None
+    _aligned_compiled = _entry_compiled = _push_compiled = _multirate_compiled = _record_compiled = None
 else:
-    _aligned_compiled, _entry_compiled, _push_compiled, _multirate_compiled = (
+    _aligned_compiled, _entry_compiled, _push_compiled, _multirate_compiled, _record_compiled = (
         numba.njit(f, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")
-        for f in (_aligned, _entry, _push_blocks, _sum_multirate))
+        for f in (_aligned, _entry, _push_blocks, _sum_multirate, _record))
 
 _advance_compiled = None if numba is None else numba.njit(
     _advance_loop, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")

@@ -307,7 +307,7 @@ def test_warm_up_compiles_what_a_run_then_uses(kernel):
     pytest.importorskip("numba")
     from fmu_track import convolution
     names = ("_advance_compiled", "_entry_compiled", "_multirate_compiled", "_push_compiled", "_sum_compiled",
-             "_ahead_compiled", "_wait_compiled", "_stop_compiled", "_pause_compiled")
+             "_ahead_compiled", "_wait_compiled", "_stop_compiled", "_pause_compiled", "_record_compiled")
     convolution.warm_up(4)
     compiled = {name: len(getattr(convolution, name).signatures) for name in names}
     conv = Convolution(kernel, 4)
