@@ -26,11 +26,11 @@ def _get_or_set(typingctx, function, component, vrs, n, values):
     """fmi2Status fmi2SetReal/fmi2GetReal(fmi2Component, const fmi2ValueReference*, size_t,
     fmi2Real*), each argument an address (int)."""
     def codegen(context, builder, signature, args):
-        fn = ir.FunctionType(_STATUS, [_CHAR_P, ir.IntType(32).as_pointer(), ir.IntType(64),
+        # size_t is as wide as an address, as intp is.
+        fn = ir.FunctionType(_STATUS, [_CHAR_P, ir.IntType(32).as_pointer(), args[3].type,
                                        ir.DoubleType().as_pointer()])
         f = builder.inttoptr(args[0], fn.as_pointer())
-        return builder.call(f, [builder.inttoptr(args[1], _CHAR_P), builder.inttoptr(args[2], fn.args[1]),
-                                builder.zext(args[3], ir.IntType(64)) if args[3].type.width < 64 else args[3],
+        return builder.call(f, [builder.inttoptr(args[1], _CHAR_P), builder.inttoptr(args[2], fn.args[1]), args[3],
                                 builder.inttoptr(args[4], fn.args[3])])
     return types.int32(types.intp, types.intp, types.intp, types.intp, types.intp), codegen
 

@@ -253,7 +253,7 @@ class Convolution:
     def _start_worker(self) -> None:
         t = self._tail
         self._control[0] = IDLE
-        args = (self._control, self._tables, self._tail.tables, self._index["displacement"], self._hv, self._hp,
+        args = (self._control, self._tables, t.tables, self._index["displacement"], self._hv, self._hp,
                 self._state, self._advance_levels, t.head, t.v, t.p, self._lo, self._inv_step, self._pre_at,
                 self._pre)
         thread = threading.Thread(target=_ahead_compiled, args=args, name=WORKER_NAME, daemon=True)
@@ -742,12 +742,10 @@ def _tail_deviation(table: np.ndarray, size: int, travel: float = 0.0, path=None
     return np.cumsum(deviation[:, ::-1], axis=1)[:, ::-1].max(axis=0) / reference
 
 
-def multirate_levels(table, travel: float = 0.0, tolerance: float = MULTIRATE_TOLERANCE) -> list[tuple[int, int]]:
-    """The levels (start lag index, block size) that sum `table` (phases, offsets, lags), or
-    each of a list of tables of the same lags, at the least cost and keep its deviation
-    from the block lines, with a source moving `travel` cells a step, below `tolerance`;
-    [] when no level pays."""
-    tables = list(table) if isinstance(table, (list, tuple)) else [table]
+def multirate_levels(tables: list, travel: float = 0.0, tolerance: float = MULTIRATE_TOLERANCE) -> list[tuple[int, int]]:
+    """The levels (start lag index, block size) that sum each of `tables` (phases, offsets,
+    lags; the same lags) at the least cost and keep their deviation from the block lines,
+    with a source moving `travel` cells a step, below `tolerance`; [] when no level pays."""
     lags = tables[0].shape[-1]
     candidates = []
     paths = [_along_path(t) if travel else None for t in tables]  # once for every block size: soil kernels are large
