@@ -297,9 +297,9 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
         group = int(max(1, min(phases, SPECTRA_BYTES // (16 * offsets.size * omega.size))))
         for first in range(0, phases, group):
             members = np.arange(first, min(phases, first + group))
-            cells = np.round((sources[members, None] + offsets[None, :]) / step).astype(int)
-            points, where = np.unique(cells, return_inverse=True)
-            where = where.reshape(cells.shape)
+            grid = np.round((sources[members, None] + offsets[None, :]) / step).astype(int)
+            points, where = np.unique(grid, return_inverse=True)
+            where = where.reshape(grid.shape)
             columns = np.concatenate([greens(track, points * step, sources[members], omega[i:i + FREQUENCY_CHUNK])
                                       for i in range(0, omega.size, FREQUENCY_CHUNK)])  # (omega, points, members)
             for j, p in enumerate(members):

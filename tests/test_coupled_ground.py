@@ -135,6 +135,28 @@ def test_the_sleepers_on_ground_that_couples_them_follow_the_moving_load():
     assert abs(force.sum() * dt * speed / d - 1) < 1e-3
 
 
+
+def test_the_support_tables_do_not_depend_on_how_the_kernel_build_is_split(monkeypatch):
+    """Soil kernels at the FMU's step are built in groups of source positions, and their
+    first window may be too short: both must leave the tables as one pass gives them.
+    (A build in groups once handed the next window, and the support tables, only the last
+    group's receivers: sleeper sensors on a 2.5D site at 1e-4 s could not be built.)"""
+    from fmu_track import kernel as kernels
+
+    base = load_site("kingston-site1").track()
+    track = dataclasses.replace(base, support=dataclasses.replace(base.support, subgrade=_BandLimitedLattice()))
+    # A first window far too short: the build doubles it several times.
+    monkeypatch.setattr(kernels, "_window", lambda *args: 64)
+    whole = kernels.build_kernel(track, 1e-3, reach=4.0, supports=True)
+    # Groups of a few source positions (of eight) on the longest windows.
+    monkeypatch.setattr(kernels, "SPECTRA_BYTES", 3 * 16 * 2 * whole.offsets.size * 4 * 2 * whole.lags)
+    split = kernels.build_kernel(track, 1e-3, reach=4.0, supports=True)
+    assert split.tables.keys() == whole.tables.keys()
+    for name, table in whole.tables.items():
+        assert split.tables[name].shape == table.shape, name
+        assert np.abs(split.tables[name] - table).max() <= 1e-9 * np.abs(table).max(), name
+
+
 @pytest.mark.slow
 def test_the_coupled_soft_section_follows_the_moving_load_and_carries_its_rayleigh_wave():
     """Kingston site 1 over its swamp, coupled level, causal damping, kernels for 1e-3 s
