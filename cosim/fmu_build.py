@@ -56,8 +56,9 @@ def track_kernel(site: Site, step: float, supports: bool, cache: Path = CACHE,
     track = baseline(site.track())
     # v2: kernels carry ground that couples the supports, and judge the tail after the load.
     # v4, the support tables only: the coupled chain's ratio, and the nearest support's
-    # entries off the supports (the rail's tables are as in v3).
-    version = "kernel-v4" if supports else "kernel-v3"
+    # entries off the supports (the rail's tables are as in v3).  v5: support tables built
+    # in groups of source positions (soil kernels at 1e-4 s) took one group's receivers.
+    version = "kernel-v5" if supports else "kernel-v3"
     key = _digest(version, track, step, supports, *(() if reach == DEFAULT_REACH else (reach,)))
     path = Path(cache) / f"kernel-{key}.npz"
     if path.exists():
