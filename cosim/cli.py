@@ -161,8 +161,8 @@ def cmd_build_track(args) -> None:
     step = _numbers(args.step, "--step")[0]
     if step <= 0:
         raise InputError(f"--step '{args.step}': expected a communication step > 0 s")
-    reach = _numbers(args.reach, "--reach")[0]
-    if reach <= 0:
+    reach = None if args.reach is None else _numbers(args.reach, "--reach")[0]
+    if reach is not None and reach <= 0:
         raise InputError(f"--reach '{args.reach}': expected a distance > 0 m")
     checks = _numbers(args.check, "--check") if args.check else []
     if any(v <= 0 for v in checks):
@@ -430,8 +430,8 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("--wheels", required=True, help="number of wheels on the modelled rail")
     bt.add_argument("--out", required=True, help="FMU file to write")
     bt.add_argument("--step", default="1e-4", help="communication step in s the kernels are built for (default 1e-4)")
-    bt.add_argument("--reach", default="20", help="m each side of a wheel the kernels reach (default 20; soft ground "
-                    "near its critical speed needs more, docs/site-format.md)")
+    bt.add_argument("--reach", help="m each side of a wheel the kernels reach (default 20, 30 where the ground "
+                    "couples the supports; soft ground near its critical speed needs more, docs/site-format.md)")
     bt.add_argument("--check", help="speeds in km/h, comma separated: a load moving at each over the kernels against "
                     "the frequency-domain moving-load solution")
     bt.add_argument("--rail-points", help="rail deflection sensors, m along the track, comma separated")

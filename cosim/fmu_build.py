@@ -20,7 +20,7 @@ import numpy as np
 from fmu_track import convolution, fmu_slave
 from fmu_track.defects import baseline, build_defect_kernel, defect_supports
 from fmu_track.fmu_interface import Sensors, track_variables
-from fmu_track.kernel import DEFAULT_REACH, Kernel, build_kernel
+from fmu_track.kernel import DEFAULT_REACH, Kernel, build_kernel, default_reach
 from fmu_track.site import Site
 from vehicle_models.fmu_interface import ENGINE_MODULES as VEHICLE_ENGINE
 from vehicle_models.fmu_interface import vehicle_variables
@@ -48,12 +48,14 @@ def _digest(*parts) -> str:
 
 
 def track_kernel(site: Site, step: float, supports: bool, cache: Path = CACHE,
-                 reach: float = DEFAULT_REACH) -> tuple[Kernel, bool]:
-    """The site's kernels for the step, out to `reach` m each side, from the cache under
+                 reach: float | None = None) -> tuple[Kernel, bool]:
+    """The site's kernels for the step, out to `reach` m each side (default_reach of the
+    site's track if not given), from the cache under
     build/cache when it holds them for exactly these inputs (the key hashes the whole
     track and every setting).  A site with defects gets the kernels of its periodic
     baseline (the defects enter as fixed sources, :func:`defect_kernel`)."""
     track = baseline(site.track())
+    reach = default_reach(track) if reach is None else reach
     # v2: kernels carry ground that couples the supports, and judge the tail after the load.
     # v4, the support tables only: the coupled chain's ratio, and the nearest support's
     # entries off the supports (the rail's tables are as in v3).  v5: support tables built
@@ -161,13 +163,14 @@ def package_fmu(template: Path, template_class: str, model_identifier: str, file
 
 
 def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sensors: Sensors | None = None,
-                    track_start: float = -50.0, track_end: float = 5000.0, reach: float = DEFAULT_REACH) -> TrackBuild:
+                    track_start: float = -50.0, track_end: float = 5000.0, reach: float | None = None) -> TrackBuild:
     """The track FMU for `wheels` wheels on one rail of the site, kernels for `step` out to
-    `reach` m each side (soft ground near its critical speed needs more than the default,
-    docs/site-format.md)."""
+    `reach` m each side (default: 20 m, 30 m where the ground couples the supports; soft
+    ground near its critical speed needs more, docs/site-format.md)."""
     import time
 
     sensors = sensors or Sensors()
+    reach = default_reach(baseline(site.track())) if reach is None else reach
 
     if not (isinstance(wheels, int) and 1 <= wheels <= 256):
         raise ValueError(f"wheels = {wheels!r}: must be a whole number from 1 to 256")

@@ -53,9 +53,13 @@ MAX_BYTES = 4e9
 # section leaves 1.7e-4 at the local level and 1.4e-3 coupled, which matter little; with
 # its hysteretic loss 3.5e-4 and 2.8e-3, and 1.4 to 2.7 % off (docs/site-format.md).
 ACAUSAL_TOLERANCE = 1e-2
-# Offsets kept each side of the source (m): enough for a causal track, not for soft
-# ground near its critical speed (module docstring).
+# Offsets kept each side of the source (m).  On springs 20 m holds what any wheel meets.  On
+# ground that couples the supports a moving wheel rides with the ground's waves and meets
+# the far offsets (module docstring): a constant load on Kingston site 1 (2.5D) at 1e-4 s
+# is 1.1 % off at 66.7 m/s with 20 m, within 0.5 % up to 75 m/s with 30 m, and 1.8 % off at
+# 80 m/s (docs/site-format.md).
 DEFAULT_REACH = 20.0
+COUPLED_REACH = 30.0
 # Frequencies solved at once; bounds the memory of the banded solves.
 FREQUENCY_CHUNK = 1024
 # The spectra of the source positions solved on one stretch may take this much memory.
@@ -237,11 +241,18 @@ def _coupled(track: Track, sources: np.ndarray, offsets: np.ndarray, cells: np.n
     return rail, extra
 
 
-def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAULT_REACH, fold: int = 4,
+def default_reach(track: Track) -> float:
+    """The kernels' reach (m each side) when none is asked for: COUPLED_REACH where the
+    ground couples the supports, DEFAULT_REACH otherwise."""
+    return COUPLED_REACH if getattr(track.support.subgrade, "coupled", False) else DEFAULT_REACH
+
+
+def build_kernel(track: Track, dt: float, phases: int = 8, reach: float | None = None, fold: int = 4,
                  tail_tolerance: float = TAIL_TOLERANCE, supports: bool = False) -> Kernel:
     """Kernels for the communication step `dt` (s) on a grid of d / `phases` in both the
     source position in the bay and the offset, out to where the kernel has died away (at
-    most `reach` m each side).  `supports` adds the sleeper and subgrade-force tables.
+    most `reach` m each side; default_reach(track) if not given).  `supports` adds the
+    sleeper and subgrade-force tables.
 
     >>> from fmu_track.site import load_site
     >>> k = build_kernel(load_site("kingston-site1").track(), 5e-4, phases=4, reach=4.0)
@@ -259,6 +270,7 @@ def build_kernel(track: Track, dt: float, phases: int = 8, reach: float = DEFAUL
         raise ValueError("the subgrade's level is 'dissertation': its ground answers each support as it answers a "
                          "load moving at one speed, so it has no impulse response for a train of any speed history; "
                          "build the track FMU with level = 'local' or 'coupled'")
+    reach = default_reach(track) if reach is None else reach
     d = track.spacing
     step = d / phases
     half = int(np.ceil(reach / step))

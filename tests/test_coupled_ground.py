@@ -136,6 +136,19 @@ def test_the_sleepers_on_ground_that_couples_them_follow_the_moving_load():
 
 
 
+def test_the_default_reach_is_longer_where_the_ground_couples_the_supports():
+    """A wheel on ground that couples the supports meets the kernel's far offsets: 30 m by
+    default there, 20 m on springs and on the 2.5D ground's local level (figures in
+    fmu_track.kernel and docs/site-format.md)."""
+    from fmu_track.kernel import COUPLED_REACH, DEFAULT_REACH, default_reach
+
+    coupled = load_site("kingston-site1-fem25d").track()
+    local = dataclasses.replace(coupled, support=dataclasses.replace(
+        coupled.support, subgrade=dataclasses.replace(coupled.support.subgrade, coupled=False)))
+    assert (COUPLED_REACH, DEFAULT_REACH) == (30.0, 20.0)
+    assert default_reach(coupled) == COUPLED_REACH
+    assert default_reach(local) == default_reach(load_site("kingston-site1").track()) == DEFAULT_REACH
+
 def test_the_support_tables_do_not_depend_on_how_the_kernel_build_is_split(monkeypatch):
     """Soil kernels at the FMU's step are built in groups of source positions, and their
     first window may be too short: both must leave the tables as one pass gives them.
@@ -187,6 +200,24 @@ def test_the_coupled_soft_section_follows_the_moving_load_and_carries_its_raylei
     assert 95.0 <= critical <= 105.0 and sweep[critical] > 1.3 * sweep[70.0]
 
 
+
+@pytest.mark.slow
+def test_the_track_fmus_default_kernels_on_the_coupled_soft_section_hold_one_percent_to_270_kmh():
+    """Kingston site 1 over its swamp, the track FMU's kernels as it builds them by default
+    (1e-4 s, 30 m where the ground couples the supports): a constant load within 1 % of
+    the frequency domain at 240 km/h, the line's top speed, and at 270 km/h (measured with
+    a throwaway script, 2026-12-17: -0.24 %, +0.39 % and -0.33 % at 53.6, 66.7 and 75 m/s,
+    +1.8 % at 80 m/s; with 20 m, +0.58 % at 53.6 m/s and +1.12 % at 66.7 m/s).  The kernels
+    take 11 minutes unless build/cache holds them (docs/benchmarks.md)."""
+    from cosim.fmu_build import track_kernel
+    from cosim.studies import kernel_check
+
+    site = load_site("kingston-site1-fem25d")
+    kernel, _ = track_kernel(site, 1e-4, False)
+    assert kernel.offsets.max() >= 30.0
+    for speed in (240 / 3.6, 75.0):
+        assert kernel_check(site.track(), kernel, speed).largest_difference < 0.01, speed
+
 @pytest.mark.slow
 def test_the_sleeper_and_subgrade_force_sensors_of_the_coupled_soft_section():
     """Kingston site 1 over its swamp, coupled level, kernels with the support tables for
@@ -203,7 +234,7 @@ def test_the_sleeper_and_subgrade_force_sensors_of_the_coupled_soft_section():
 
     track = load_site("kingston-site1-fem25d").track()
     dt, speed, d = 1e-3, 30.0, track.spacing
-    kernel = build_kernel(track, dt, supports=True)
+    kernel = build_kernel(track, dt, reach=20.0, supports=True)  # the figures above are of 20 m
     support = 60 * d
     sleeper, force, want = _support_passage(track, kernel, support, speed, 40.0)
     assert abs(sleeper.max() / want.max() - 1) < 0.01
