@@ -135,7 +135,6 @@ def test_the_sleepers_on_ground_that_couples_them_follow_the_moving_load():
     assert abs(force.sum() * dt * speed / d - 1) < 1e-3
 
 
-
 def test_the_default_reach_is_longer_where_the_ground_couples_the_supports():
     """A wheel on ground that couples the supports meets the kernel's far offsets: 30 m by
     default there, 20 m on springs and on the 2.5D ground's local level (figures in
@@ -148,6 +147,7 @@ def test_the_default_reach_is_longer_where_the_ground_couples_the_supports():
     assert (COUPLED_REACH, DEFAULT_REACH) == (30.0, 20.0)
     assert default_reach(coupled) == COUPLED_REACH
     assert default_reach(local) == default_reach(load_site("kingston-site1").track()) == DEFAULT_REACH
+
 
 def test_the_support_tables_do_not_depend_on_how_the_kernel_build_is_split(monkeypatch):
     """Soil kernels at the FMU's step are built in groups of source positions, and their
@@ -200,7 +200,6 @@ def test_the_coupled_soft_section_follows_the_moving_load_and_carries_its_raylei
     assert 95.0 <= critical <= 105.0 and sweep[critical] > 1.3 * sweep[70.0]
 
 
-
 @pytest.mark.slow
 def test_the_track_fmus_default_kernels_on_the_coupled_soft_section_hold_one_percent_to_270_kmh():
     """Kingston site 1 over its swamp, the track FMU's kernels as it builds them by default
@@ -217,6 +216,7 @@ def test_the_track_fmus_default_kernels_on_the_coupled_soft_section_hold_one_per
     assert kernel.offsets.max() >= 30.0
     for speed in (240 / 3.6, 75.0):
         assert kernel_check(site.track(), kernel, speed).largest_difference < 0.01, speed
+
 
 @pytest.mark.slow
 def test_the_sleeper_and_subgrade_force_sensors_of_the_coupled_soft_section():
