@@ -9,7 +9,8 @@ time of one Convolution.advance (4 wheels moving on at 50 m/s, best of 3 x 2000 
 with and without the tail, and the largest difference of the two over a run of wheels
 accelerating under forces with 60 and 180 Hz parts and 5 % white noise, relative to the
 largest displacement.  With --ties, one advance of the same wheels on kingston-site1 with
-three hanging ties under them (supports 82 to 84, their fixed sources: WithDefects).
+three hanging ties under them (supports 82 to 84, their fixed sources: WithDefects), and one
+step of the compiled advancer the track FMU calls (without its worker thread).
 Figures go to docs/benchmarks.md by hand, with the machine and the date.
 """
 import argparse
@@ -73,10 +74,21 @@ def report_ties(kernel):
                         ("three hanging ties", lambda: WithDefects(kernel, defects, np.array([82, 83, 84]) * 0.61, 4))):
         conv = make()
         _, x = run(conv, kernel, kernel.lags, np.random.default_rng(1))
-        steps = iter(x[None, :] + 50 * kernel.dt * np.arange(1, 3 * 2000 + 1)[:, None])
+        ahead = x[None, :] + 50 * kernel.dt * np.arange(1, 6 * 2000 + 1)[:, None]
+        steps = iter(ahead)
         best = 1e6 * min(timeit.repeat(lambda c=conv, s=steps: c.advance(force, next(s), u, free),
                                        number=2000, repeat=3)) / 2000
-        print(f"   {label}: advance {best:.1f} us")
+        # The track FMU's path: one compiled call a step on its arrays in place (no worker).
+        at = ahead[3 * 2000 - 1].copy()
+        step = conv.advancer(force, at, u, free)
+        moves = iter(np.diff(ahead[3 * 2000 - 1:], axis=0))
+
+        def compiled(step=step, at=at, moves=moves):
+            at += next(moves)
+            step()
+
+        fast = 1e6 * min(timeit.repeat(compiled, number=2000, repeat=3)) / 2000
+        print(f"   {label}: advance {best:.1f} us, the compiled step (advancer) {fast:.1f} us")
 
 
 def main():
