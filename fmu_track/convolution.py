@@ -33,6 +33,7 @@ except ImportError:  # the FMU still runs, on the numpy sum
 else:
     from numba import types
     from numba.extending import intrinsic
+_unsigned = int if numba is None else numba.uint64
 
 
 # Wheel positions (m) this close to where the free response was computed count as the
@@ -618,11 +619,16 @@ def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, mo
     from the block means."""
     n_phase, n_offset1, lags1 = tables.shape[1], tables.shape[2], tables.shape[3]
     last = n_offset1 - 3  # the highest cell start, offsets[last] .. offsets[last + 1] (one row is padding)
+    top = float(last + 1)
     s1 = lags1
     s0 = n_offset1 * lags1
+    # The table is read at unsigned indices: a signed one costs a test for negative
+    # (Python's index from the end) at every read, a third of the loop's time.
+    u1, um = _unsigned(s1), _unsigned(moment)
     flat = tables.reshape(-1)
     nr = x.size
-    cells, near, total = np.empty(nr), np.empty(nr, dtype=np.int64), np.empty(nr)
+    cells, near, total = np.empty(nr), np.empty(nr), np.empty(nr)
+    at = np.empty(nr, dtype=np.int64)
     for r in range(nr):
         cells[r] = (x[r] - lo) * inv_step
     for j in range(hv.shape[1]):
@@ -633,10 +639,12 @@ def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, mo
         for m in range(rows):
             low, high = min(low, C[m]), max(high, C[m])
         k = 0  # the receivers this source ever comes within the kernel's reach of
+        inside = True  # and whether it stays within reach of all of them throughout
         for r in range(nr):
-            if not (cells[r] - high > last + 1 or cells[r] - low < 0.0):
-                near[k] = r
+            if not (cells[r] - high > top or cells[r] - low < 0.0):
+                at[k], near[k] = r, cells[r]
                 k += 1
+                inside = inside and cells[r] - high >= 0.0 and cells[r] - low < top
         if k == 0:
             continue
         for q in range(which.size):
@@ -651,32 +659,33 @@ def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, mo
                     c, fa, fb = C[m], A[m], B[m]
                     r0, r1 = base + P0[m] * s0 + m, base + P1[m] * s0 + m
                     for e in range(k):
-                        s = cells[near[e]] - c
-                        if s < 0.0 or s >= last + 1:
+                        s = near[e] - c
+                        if not inside and (s < 0.0 or s >= top):
                             continue
                         i = int(s)
                         w = s - i
-                        b0, b1 = r0 + i * s1, r1 + i * s1
+                        b0, b1 = _unsigned(r0 + i * s1), _unsigned(r1 + i * s1)
                         t0, t1 = flat[b0], flat[b1]
-                        total[e] += fa * (t0 + w * (flat[b0 + s1] - t0)) + fb * (t1 + w * (flat[b1 + s1] - t1))
+                        total[e] += fa * (t0 + w * (flat[b0 + u1] - t0)) + fb * (t1 + w * (flat[b1 + u1] - t1))
             else:
                 for m in range(min(rows, (lags1 - 2 - a) // stride + 1)):
                     c, fa, fb, ga, gb = C[m], A[m], B[m], hv[3, j, head + m], hv[4, j, head + m]
                     r0, r1 = base + P0[m] * s0 + m * stride, base + P1[m] * s0 + m * stride
                     for e in range(k):
-                        s = cells[near[e]] - c
-                        if s < 0.0 or s >= last + 1:
+                        s = near[e] - c
+                        if not inside and (s < 0.0 or s >= top):
                             continue
                         i = int(s)
-                        total[e] += _block_term(flat, r0 + i * s1, r1 + i * s1, s1, moment, s - i, fa, fb, ga, gb)
+                        total[e] += _block_term(flat, _unsigned(r0 + i * s1), _unsigned(r1 + i * s1), u1, um, s - i,
+                                                fa, fb, ga, gb)
             for e in range(k):
-                out[q, near[e]] += total[e]
+                out[q, at[e]] += total[e]
 
 
 def _block_term(flat, b0, b1, s1, moment, w, fa, fb, ga, gb) -> float:
     """A block's term: the block means at the cells from b0 and b1 (the two source rows)
     with the force shares fa, fb, and the block slopes `moment` columns on with the shares
-    ga, gb of the forces' first moment in time."""
+    ga, gb of the forces' first moment in time (indices unsigned, see _sum_loop)."""
     t0, t1 = flat[b0], flat[b1]
     e0, e1 = flat[b0 + moment], flat[b1 + moment]
     return (fa * (t0 + w * (flat[b0 + s1] - t0)) + fb * (t1 + w * (flat[b1 + s1] - t1))
