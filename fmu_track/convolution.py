@@ -245,7 +245,7 @@ class Convolution:
         if ahead_thread and self._worker is None:
             self._start_worker()
         control = self._control if ahead_thread else np.zeros(0, dtype=np.int64)
-        return functools.partial(
+        return _bind_compiled(
             _advance_compiled, self._tables, self._index["displacement"], forces, positions, self._hv, self._hp,
             self._state, self._lo, self._inv_step, self.kernel.spacing, self._past, self._free_state, self._free,
             SAME_POSITION, displacement, free, bounds, t.tables, t.levels, self._advance_levels, t.head, t.sums, t.v,
@@ -428,9 +428,9 @@ class WithDefects:
         m = self.main
         periodic = (m._tables, m._index["displacement"], m._lo, m._inv_step, m.kernel.spacing, m._free_state)
         bounds = np.array([start, end, top_speed * self.kernel.dt], float)  # as the main step's
-        step = functools.partial(_defects_compiled, forces, positions, bounds, m._past, self.positions,
-                                 np.array(tables, dtype=np.int64), in_tail, self._fixed, fixed, *self._all,
-                                 self._u, self._ahead, main.args, periodic, displacement, free)
+        step = _bind_compiled(_defects_compiled, forces, positions, bounds, m._past, self.positions,
+                              np.array(tables, dtype=np.int64), in_tail, self._fixed, fixed, *self._all,
+                              self._u, self._ahead, main.args, periodic, displacement, free)
 
         def advance() -> bool:
             taken = step()
@@ -512,6 +512,14 @@ class WithDefects:
         displacement[:] = self._u
         # Where the main convolution put each wheel for the free displacement.
         free[:] = self._ahead + self._coming(self.main._free_state[1:], 1)
+
+
+def _bind_compiled(compiled, *args):
+    """functools.partial(compiled, *args) on the compiled function for these arguments'
+    types: a call then skips the dispatcher's typing of every argument (a microsecond for
+    the two dozen of a step, every step).  The arguments are arrays read and written in
+    place, so their types never change."""
+    return functools.partial(compiled.compile(tuple(numba.typeof(a) for a in args)), *args)
 
 
 def held_force_response(kernel, position, forces, steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -1000,7 +1008,8 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
     than bounds[2] since the last step.  The receivers are the first past.shape[1] sources.
     With a worker (`control` not empty) the free displacement is the worker's sum `pre`,
     taken at `pre_at` before the step, plus the step's own forces, when the wheels' next
-    positions are those it guessed; the call ends by handing it the next guess."""
+    positions are those it guessed; it hands the worker the next guess as soon as the
+    step's forces are recorded."""
     n = positions.size
     nr = past.shape[1]
     threaded = control.size > 0
@@ -1012,13 +1021,30 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
             return False
     head, steps = _record_compiled(positions, forces, tables.shape[1], hv, hp, state, spacing, inv_step, levels,
                                    bhead, sums, bv, bp)
+    at = positions[:nr]
+    ahead_at = np.empty(nr)
+    for j in range(nr):  # loops, not array expressions: each of those allocates
+        ahead_at[j] = 3 * at[j] - 3 * past[1, j] + past[0, j]
+    guessed = threaded and control[1] != 0
+    for j in range(nr):
+        guessed = guessed and abs(ahead_at[j] - pre_at[j]) <= same
+    earlier = pre
+    if guessed:
+        ahead_at[:] = pre_at
+        earlier = pre.copy()  # the worker is about to write the next
+    if threaded and control[0] != STOP:  # an advancer outliving close() sums in the call
+        # The worker starts on the next step's sum now, the history being complete: where
+        # the wheels will be a step after next, if they keep their acceleration.
+        for j in range(nr):
+            pre_at[j] = 6 * at[j] - 8 * past[1, j] + 3 * past[0, j]
+        control[1] = 1
+        _store_release(control, 0, WORK)
     which = np.full(1, table, dtype=np.int64)
     now, later = np.zeros(1, dtype=np.int64), np.ones(1, dtype=np.int64)
     reuse = free_state[0] != 0.0
     for j in range(nr):
         reuse = reuse and abs(positions[j] - free_state[1 + j]) <= same
     out = np.zeros((1, nr))
-    at = positions[:nr]
     if reuse:
         _sum_compiled(tables, which, now, free_state[1:], hv, hp, head, 1, lo, inv_step, out, 0, 1)
         for j in range(nr):
@@ -1027,28 +1053,18 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
         _multirate_compiled(tables, coarse, which, now, at, hv, hp, head, steps, sum_levels, bhead, bv, bp,
                             lo, inv_step, out)
         displacement[:] = out[0]
-    ahead_at = 3 * at - 3 * past[1] + past[0]
-    guessed = threaded and control[1] != 0
-    for j in range(nr):
-        guessed = guessed and abs(ahead_at[j] - pre_at[j]) <= same
     out[0] = 0.0
     if guessed:
         # The blocks are aligned on the absolute step count, so the worker's sum and the
         # step's own forces are the terms of the full sum, to rounding.
-        ahead_at[:] = pre_at
         _sum_compiled(tables, which, later, ahead_at, hv, hp, head, 1, lo, inv_step, out, 0, 1)
-        out[0] += pre
+        out[0] += earlier
         control[2] += 1
     else:
         _multirate_compiled(tables, coarse, which, later, ahead_at, hv, hp, head, steps, sum_levels, bhead, bv,
                             bp, lo, inv_step, out)
     free[:] = out[0]
     free_out[:] = out[0]
-    if threaded and control[0] != STOP:  # an advancer outliving close() sums in the call
-        # Where the wheels will be a step after next, if they keep their acceleration.
-        pre_at[:] = 6 * at - 8 * past[1] + 3 * past[0]
-        control[1] = 1
-        _store_release(control, 0, WORK)
     past[0] = past[1]
     past[1] = at
     free_state[0] = 1.0
