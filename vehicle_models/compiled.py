@@ -8,6 +8,7 @@ test) and :meth:`vehicle_models.dynamics.VehicleDynamics.step`.  Compiled with n
 numba is installed; the tests hold it equal to the numpy code.  Without numba `newton`
 and `travel` are None and the numpy code runs.
 """
+import functools
 import math
 
 import numpy as np
@@ -225,6 +226,25 @@ def _travel(s, new, free, system, contact, params, profile_x, profile_r) -> int:
     return TAKEN
 
 
+def _travel_into(s, new, free, system, contact, params, profile_x, profile_r, into, slots, entries) -> bool:
+    """travel, then, if taken, the new state copied into s (the caller's state keeps its
+    array) and its entries[k] written to into[slots[k]] (the outputs of a vehicle FMU);
+    whether the step was taken."""
+    if travel(s, new, free, system, contact, params, profile_x, profile_r) != TAKEN:
+        return False
+    s[:] = new
+    for k in range(slots.size):
+        into[slots[k]] = s[entries[k]]
+    return True
+
+
+def bind(*args):
+    """travel_into on these arguments as a function of none, on the compiled function for
+    their types: a call then skips the dispatcher's typing of every argument.  The
+    arguments are arrays read and written in place, so their types never change."""
+    return functools.partial(travel_into.compile(tuple(numba.typeof(a) for a in args)), *args)
+
+
 def warm_up() -> None:
     """Compile the step, or load it from numba's cache, on a free wheelset-like system of
     the right kinds and shapes: the first step of a run then costs what the others do."""
@@ -236,6 +256,9 @@ def warm_up() -> None:
     state[30:34] = 1e5
     contact = np.hstack([np.eye(4), np.eye(4)]) * 1e-9
     travel(state, np.zeros(STATE_SIZE), np.zeros(4), np.zeros((10, 35)), contact, params, np.zeros(0), np.zeros(0))
+    slots = np.zeros(1, dtype=np.int64)
+    bind(state, np.zeros(STATE_SIZE), np.zeros(4), np.zeros((10, 35)), contact, params, np.zeros(0), np.zeros(0),
+         np.zeros(1), slots, slots)()
 
 
 if numba is not None:
@@ -246,5 +269,6 @@ if numba is not None:
     newton = _newton = numba.njit(_newton, cache=_cache)
     _advance = numba.njit(_advance, cache=_cache)
     travel = numba.njit(_travel, cache=_cache)
+    travel_into = numba.njit(_travel_into, cache=_cache)
 else:
-    newton = travel = None
+    newton = travel = travel_into = None

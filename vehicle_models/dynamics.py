@@ -42,7 +42,7 @@ import scipy.linalg
 from scipy.linalg.lapack import dgesv
 
 from .contact import DEFAULT_C_H, hertz_force, hertz_stiffness, static_compression
-from .compiled import PARAMETER_SIZE, PARAMETERS, STATE, STATE_SIZE, TAKEN, newton, travel
+from .compiled import PARAMETER_SIZE, PARAMETERS, STATE, STATE_SIZE, bind, newton, travel_into
 from .irregularity import Irregularity, RailIrregularity
 from .vehicle import (BODY, WHEELSETS, Vehicle, VehicleError, gravity_loads, matrices,
                       static_wheel_forces, wheel_receptance)
@@ -51,6 +51,8 @@ from .vehicle import (BODY, WHEELSETS, Vehicle, VehicleError, gravity_loads, mat
 # rounding level of the step's data, if that is coarser).
 FORCE_TOLERANCE = 1e-12
 NEWTON_ITERATIONS = 50
+# try_step writes no outputs.
+_NO_OUTPUTS, _NO_SLOTS = np.zeros(0), np.zeros(0, dtype=np.int64)
 # Nonlinear Gauss-Seidel sweeps of the fallback solver.
 FALLBACK_SWEEPS = 500
 _EPS = np.finfo(float).eps
@@ -337,7 +339,8 @@ class VehicleDynamics:
         self._set_parameters(irregularity)
         self.compliance = compliance
 
-        # The state (layout compiled.STATE) and the buffer the next step writes into.
+        # The state (layout compiled.STATE) and the buffer the next step writes into; a
+        # step taken is copied back, so the state keeps its array (see stepper).
         self._s, self._next = np.zeros(STATE_SIZE), np.zeros(STATE_SIZE)
         self.equilibrate(np.zeros(N_WHEELS))
 
@@ -557,19 +560,47 @@ class VehicleDynamics:
     def try_step(self, rail_free) -> bool:
         """The step in one compiled call, if it can be taken so; False leaves the state as it
         was, and :meth:`step` then takes it in numpy and says what is wrong, if anything."""
-        if not (travel is not None and self.compiled and type(rail_free) is np.ndarray
+        if not (travel_into is not None and self.compiled and type(rail_free) is np.ndarray
                 and rail_free.shape == (N_WHEELS,) and rail_free.dtype == float):
             return False
-        s, new, p = self._s, self._next, self._params
-        # Read at every step, as they are module settings.
-        p[PARAMETERS["iterations"]], p[PARAMETERS["base_force"]] = NEWTON_ITERATIONS, FORCE_TOLERANCE * self._force_scale
+        self._newton_settings()
         if self._r_given:
             x = self.motion.position(self.t0 + (self.steps + 1) * self.dt) + self._offsets
-            new[STATE["r"]] = self._irregularity(x)
-        if travel(s, new, rail_free, self._system, self._contact, p, *self._profile) != TAKEN:
-            return False
-        self._s, self._next = new, s
-        return True
+            self._next[STATE["r"]] = self._irregularity(x)
+        return travel_into(self._s, self._next, rail_free, self._system, self._contact, self._params, *self._profile,
+                           _NO_OUTPUTS, _NO_SLOTS, _NO_SLOTS)
+
+    def stepper(self, rail_free, into, slots, entries):
+        """try_step(rail_free) and then write_state(into, slots, entries), as one compiled
+        call of no arguments on these very arrays (rail_free read, `into` written at every
+        call), for a caller that keeps its inputs and outputs in place, as the vehicle FMU
+        does; it returns whether the step was taken (if not, :meth:`step` takes it and says
+        what is wrong).  None where the compiled step cannot take this vehicle's steps (no
+        numba, an irregularity given as a function).  The Newton settings are read now.
+
+        >>> from vehicle_models.vehicle import load_vehicle
+        >>> d = VehicleDynamics(load_vehicle("acela-coach"), 1e-4, Motion(0.0, 50.0))
+        >>> rail, out = np.zeros(4), np.zeros(4)
+        >>> step = d.stepper(rail, out, np.arange(4), np.arange(STATE["x"].start, STATE["x"].stop))
+        >>> step is None or (step() and d.steps == 1 and bool(np.allclose(out, d.wheel_positions())))
+        True
+        """
+        arrays = (rail_free, into, slots, entries)
+        kinds = (float, float, np.int64, np.int64)
+        if not all(type(a) is np.ndarray and a.dtype == kind and a.ndim == 1 and a.flags.c_contiguous
+                   for a, kind in zip(arrays, kinds)) or rail_free.size != N_WHEELS or slots.size != entries.size:
+            raise ValueError("stepper: C-ordered 1-D arrays of 4 float rail displacements, float outputs and "
+                             "int64 slots and state entries of one size")
+        if travel_into is None or not self.compiled or self._r_given:
+            return None
+        self._newton_settings()
+        return bind(self._s, self._next, rail_free, self._system, self._contact, self._params, *self._profile,
+                    into, slots, entries)
+
+    def _newton_settings(self) -> None:
+        # Module settings, so that a test can change them.
+        p = self._params
+        p[PARAMETERS["iterations"]], p[PARAMETERS["base_force"]] = NEWTON_ITERATIONS, FORCE_TOLERANCE * self._force_scale
 
     def _numpy_step(self, rail_free) -> np.ndarray:
         free = _wheel_vector(rail_free, "rail_free")
@@ -595,7 +626,7 @@ class VehicleDynamics:
         new[STATE["u"]] = free + self._compliance_matrix @ held
         new[STATE["x"]], new[STATE["r"]] = x_next, r_next
         new[STATE["steps"]] = s[STATE["steps"]] + 1
-        self._s, self._next = new, s
+        s[:] = new
         return held
 
 

@@ -101,7 +101,7 @@ class VehicleFmu(Fmi2Slave):
         self._parameters = {vr for vr, var in self.vars.items() if var.causality == Fmi2Causality.parameter}
         self._running = False  # initialisation has ended
         self._quick = False  # do_step's quick path is open (from the end of initialisation)
-        self._rail_in = self.wheel["rail_free_displacement"]
+        self._stepper = None  # that path: the compiled step from the inputs' slots to the outputs'
 
     def get_real(self, vrs):
         if self._initialising and not self._settled:
@@ -237,6 +237,11 @@ class VehicleFmu(Fmi2Slave):
         self._outputs()
         # Every step from here on can take the quick path of do_step.
         self._quick = not self.values["input_delay"]
+        self._bind()
+
+    def _bind(self) -> None:
+        self._stepper = self.dynamics.stepper(self.wheel["rail_free_displacement"], self._flat, *self._out)
+        self._dt = self.dynamics.dt
 
     def _output_map(self):
         """(slots in the flat array, entries of the vehicle's state vector) of every output a
@@ -264,10 +269,9 @@ class VehicleFmu(Fmi2Slave):
         # The path of every step: the compiled step from the inputs' slots to the outputs'.
         # Anything it does not take (a Jacobi master, a new step size, bad inputs, a contact
         # it did not converge) goes the long way, which says what is wrong.
-        if self._quick and step_size == self.dynamics.dt:
+        if self._quick and step_size == self._dt and self._stepper is not None:
             try:
-                if self.dynamics.try_step(self._rail_in):
-                    self._outputs()
+                if self._stepper():
                     return True
             except Exception as error:
                 return self._fail(f"t = {current_time:.6g} s: {type(error).__name__}: {error}")
@@ -298,6 +302,7 @@ class VehicleFmu(Fmi2Slave):
             else:
                 new.set_state(d.q, d.qd, d.rail_displacement)
             self.dynamics = new
+            self._bind()
         self.dynamics.step(rail)
         self._outputs()
         return True
