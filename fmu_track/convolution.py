@@ -843,10 +843,11 @@ def _tail_fits(table: np.ndarray, levels, travel: float = 0.0, tolerance: float 
 
 class _Tail:
     """The block tables and block histories of the multirate levels, flattened so one
-    compiled loop serves them all: level l's mean over the lags from start[l] + c on sits in
-    column col[l] + 2 c of `tables` and its slope in the column after (the blocks of one
-    alignment every 2 size[l] columns: the next step reads the next pair, in the same cache
-    lines, and a block's mean and slope come in one);
+    compiled loop serves them all: level l's blocks of one alignment r (their first lags
+    start[l] + r + m size[l], m = 0 .. blocks[l] - 1, then a zero block) side by side from
+    column col[l] + 2 r (blocks[l] + 1) of `tables`, a block's mean in column 2 m and its
+    slope in the column after: a step reads its blocks of a level in a run, four to a cache
+    line, and a block's mean and slope come in one;
     its block history, newest first from column ring[l] + head[l], in `v` and `p` (kept
     as the step history is, each value written twice, with the shares of the force's
     first moment in time in v[3] and v[4])."""
@@ -883,7 +884,11 @@ class _Tail:
                 first = r1[..., size:] - r1[..., :-size] - u[1:1 + total.shape[-1]] * total
                 c = int(self.col[level])
                 for value, offset in ((total / size, 0), ((first - centre * total) / spread, 1)):
-                    self.tables[t, ..., c + offset:c + offset + 2 * size * k:2] = value[..., :k * size]
+                    # window r + m size of the level -> alignment r's block m
+                    runs = np.zeros(value.shape[:-1] + (size, k + 1))
+                    runs[..., :k] = value[..., :k * size].reshape(value.shape[:-1] + (k, size)).swapaxes(-1, -2)
+                    self.tables[t, ..., c + offset:c + offset + 2 * size * (k + 1):2] = runs.reshape(
+                        value.shape[:-1] + (-1,))
         width = int((2 * self.capacity).sum())
         self.v = np.zeros((5, n_sources, width))
         self.p = np.zeros((2, n_sources, width), dtype=np.int64)
@@ -968,9 +973,8 @@ def _sum_multirate(tables, coarse, which, ahead, x, hv, hp, head, steps, levels,
             b0 = steps // size - (steps - m) // size
             n = min((following - m) // size if not last else blocks, (steps - m) // size, blocks - k0, capacity - b0)
             if n > 0:
-                lag[0] = col + 2 * d
-                _sum_compiled(coarse, one, lag, x, bv, bp, ring + bhead[level] + b0, n, lo, inv_step, row,
-                              1, 2 * size)
+                lag[0] = col + 2 * ((d % size) * (blocks + 1) + k0)
+                _sum_compiled(coarse, one, lag, x, bv, bp, ring + bhead[level] + b0, n, lo, inv_step, row, 1, 2)
             m = following
 
 
