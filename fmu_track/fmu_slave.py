@@ -11,6 +11,7 @@ import json
 import math
 import re
 import sys
+from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,15 @@ from pythonfmu.enums import Fmi2Status
 
 HERE = Path(__file__).parent
 WHEEL_VARIABLE = re.compile(r"^wheel\[(\d+)\]\.(\w+)$")
+
+
+def _reader(slots):
+    """The values at these slots of a flat array's memoryview, as a tuple: getReal's values
+    without numpy's indexing, which costs more than the read for a few values."""
+    slots = [int(s) for s in slots]
+    if len(slots) == 1:
+        return lambda cells, slot=slots[0]: (cells[slot],)
+    return itemgetter(*slots) if slots else (lambda cells: ())
 
 
 def _engine(module_name: str, resources: Path):
@@ -118,6 +128,7 @@ class TrackFmu(Fmi2Slave):
                 setter=None if spec["causality"] == "output" else self._setter(slot),
             ), nested=False)
         self.values = _Scalars(self._flat, scalars)
+        self._cells = memoryview(self._flat)  # what getReal reads
         self._slot = np.zeros(max(self.vars) + 1, dtype=np.int64)  # by value reference
         for vr, slot in zip(self.vars, slots):  # self.vars is in the order of registration
             self._slot[vr] = slot
@@ -140,6 +151,7 @@ class TrackFmu(Fmi2Slave):
         self.kernel.tables.clear()  # the convolution holds its own (padded) copy: soil kernels are large
         self._stale = set()
         self._at = np.zeros(self.n)
+        self._dt, self._position = self.kernel.dt, self.wheel["position"]  # read by every doStep
         self._advance = None  # the compiled step on the variables in place, once initialisation has ended
         self._bounds = (config["track_start"], config["track_end"])
         self._past = []  # the wheels' last three positions
@@ -154,12 +166,13 @@ class TrackFmu(Fmi2Slave):
         key = tuple(vrs)
         plan = self._plans.get(key)
         if plan is None:
-            plan = self._plans[key] = (self._slot[list(key)], {self._groups[vr] for vr in key} - {None})
-        slots, groups = plan
+            groups = {self._groups[vr] for vr in key} - {None}
+            plan = self._plans[key] = (_reader(self._slot[list(key)]), groups)
+        read, groups = plan
         if groups and not self._stale.isdisjoint(groups):
             for group in groups & self._stale:
                 self._fresh(group)
-        return self._flat[slots].tolist()
+        return list(read(self._cells))
 
     def set_real(self, vrs, values):
         key = tuple(vrs)
@@ -346,10 +359,10 @@ class TrackFmu(Fmi2Slave):
         # The path of every step: one compiled call from the inputs in place to the outputs
         # in place.  What it does not take (a Jacobi master, another step size, a bad
         # input) goes the long way, which says what is wrong.
-        if self._advance is not None and step_size == self.kernel.dt:
+        if self._advance is not None and step_size == self._dt:
             try:
                 if self._advance():
-                    self._at[:] = self.wheel["position"]
+                    self._at[:] = self._position
                     self._stale = set(LAZY_GROUPS)
                     return True
             except Exception as error:

@@ -600,7 +600,8 @@ class VehicleDynamics:
     def _newton_settings(self) -> None:
         # Module settings, so that a test can change them.
         p = self._params
-        p[PARAMETERS["iterations"]], p[PARAMETERS["base_force"]] = NEWTON_ITERATIONS, FORCE_TOLERANCE * self._force_scale
+        p[PARAMETERS["iterations"]] = NEWTON_ITERATIONS
+        p[PARAMETERS["base_force"]] = FORCE_TOLERANCE * self._force_scale
 
     def _numpy_step(self, rail_free) -> np.ndarray:
         free = _wheel_vector(rail_free, "rail_free")

@@ -9,6 +9,7 @@ import importlib
 import json
 import math
 import re
+from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,15 @@ from pythonfmu.enums import Fmi2Status
 
 HERE = Path(__file__).parent
 WHEEL_VARIABLE = re.compile(r"^wheel\[(\d+)\]\.(\w+)$")
+
+
+def _reader(slots):
+    """The values at these slots of a flat array's memoryview, as a tuple: getReal's values
+    without numpy's indexing, which costs more than the read for a few values."""
+    slots = [int(s) for s in slots]
+    if len(slots) == 1:
+        return lambda cells, slot=slots[0]: (cells[slot],)
+    return itemgetter(*slots) if slots else (lambda cells: ())
 
 
 def _engine(name: str, resources: Path, modules):
@@ -93,6 +103,7 @@ class VehicleFmu(Fmi2Slave):
                 getter=self._getter(slot), setter=None if spec["causality"] == "output" else self._setter(slot),
             ), nested=False)
         self.values = _Scalars(self._flat, scalars)
+        self._cells = memoryview(self._flat)  # what getReal reads
         self._slot = np.zeros(max(self.vars) + 1, dtype=np.int64)  # by value reference
         for vr, slot in zip(self.vars, slots):  # self.vars is in the order of registration
             self._slot[vr] = slot
@@ -107,10 +118,10 @@ class VehicleFmu(Fmi2Slave):
         if self._initialising and not self._settled:
             self._guarded("initialization", self._settle, False)
         key = tuple(vrs)
-        slots = self._plans.get(key)
-        if slots is None:
-            slots = self._plans[key] = self._slot[list(key)]
-        return self._flat[slots].tolist()
+        read = self._plans.get(key)
+        if read is None:
+            read = self._plans[key] = _reader(self._slot[list(key)])
+        return list(read(self._cells))
 
     def set_real(self, vrs, values):
         key = tuple(vrs)
