@@ -5,8 +5,8 @@ positions and the rail irregularity under them, then the Newmark step) in one ca
 The same arithmetic as :func:`vehicle_models.dynamics.solve_contact` (which documents
 the method: Newton on the compressions, a backtracking line search, the same convergence
 test) and :meth:`vehicle_models.dynamics.VehicleDynamics.step`.  Compiled with numba when
-numba is installed; the tests hold it equal to the numpy code.  Without numba `newton`
-and `travel` are None and the numpy code runs.
+numba is installed; the tests hold it equal to the numpy code.  Without numba `newton`,
+`travel` and `travel_into` are None and the numpy code runs.
 """
 import functools
 import math
