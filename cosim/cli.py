@@ -153,6 +153,7 @@ def cmd_build_track(args) -> None:
     from fmu_track.defects import baseline, defect_supports
 
     from .fmu_build import build_track_fmu
+    from .studies import kmh_to_ms
 
     site = load_site(args.site)
     wheels = int(args.wheels) if args.wheels.isdigit() else None
@@ -164,27 +165,33 @@ def cmd_build_track(args) -> None:
     reach = None if args.reach is None else _numbers(args.reach, "--reach")[0]
     if reach is not None and reach <= 0:
         raise InputError(f"--reach '{args.reach}': expected a distance > 0 m")
+    top_kmh = _numbers(args.top_speed, "--top-speed")[0]
+    if top_kmh <= 0:
+        raise InputError(f"--top-speed '{args.top_speed}': expected a speed > 0 km/h")
     checks = _numbers(args.check, "--check") if args.check else []
     if any(v <= 0 for v in checks):
         raise InputError(f"--check '{args.check}': speeds must be > 0 km/h")
     if not args.json:
         print(f"building the track FMU of {site.name}: {wheels} wheels, kernels for a {step:g} s step ...", flush=True)
-    b = build_track_fmu(site, wheels, Path(args.out), step, _sensors(args), reach=reach)
+    b = build_track_fmu(site, wheels, Path(args.out), step, _sensors(args), reach=reach,
+                        top_speed=kmh_to_ms(top_kmh))
     k = b.kernel
     payload = {"fmu": str(b.path), "model_identifier": b.model_identifier, "site": site.name, "wheels": wheels,
                "step_s": step, "kernel_memory_s": k.memory, "kernel_lags": k.lags,
                "kernel_reach_m": [float(k.offsets[0]), float(k.offsets[-1])], "tail_energy_fraction": k.tail_fraction,
-               "instantaneous_compliance_m_per_n": k.instantaneous_compliance, "kernel_s": round(b.seconds_kernel, 2)}
+               "instantaneous_compliance_m_per_n": k.instantaneous_compliance, "kernel_s": round(b.seconds_kernel, 2),
+               "top_speed_kmh": top_kmh}
     lines = [f"{b.path}: track FMU {b.model_identifier}, kernel memory {k.memory:.3f} s "
              f"({k.lags} steps), reach {k.offsets[0]:.1f} to {k.offsets[-1]:.1f} m, energy beyond the cuts "
-             f"{k.tail_fraction:.1e}, kernels ready in {b.seconds_kernel:.1f} s"]
+             f"{k.tail_fraction:.1e}, kernels ready in {b.seconds_kernel:.1f} s, multirate sum set up for wheels "
+             f"up to {top_kmh:g} km/h"]
     defects = defect_supports(site.track()).tolist()
     payload["defect_supports"] = defects
     if defects:
         lines.append(f"  overridden supports {defects} enter as fixed sources on the kernels of the periodic track"
                      + (" (which --check checks)" if checks else ""))
     if checks:
-        from .studies import kernel_check, kmh_to_ms
+        from .studies import kernel_check
 
         payload["kernel_check"] = []
         track = baseline(site.track())
@@ -434,6 +441,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "couples the supports; soft ground near its critical speed needs more, docs/site-format.md)")
     bt.add_argument("--check", help="speeds in km/h, comma separated: a load moving at each over the kernels against "
                     "the frequency-domain moving-load solution")
+    bt.add_argument("--top-speed", default="360", help="km/h: the fastest wheel the multirate sum keeps its error "
+                    "bound for (default 360; lower lets soft ground's kernels sum faster, a faster wheel is warned "
+                    "of)")
     bt.add_argument("--rail-points", help="rail deflection sensors, m along the track, comma separated")
     bt.add_argument("--sleepers", help="sleeper sensors (displacement, acceleration, subgrade force), support numbers")
     bt.set_defaults(run=cmd_build_track)

@@ -163,10 +163,13 @@ def package_fmu(template: Path, template_class: str, model_identifier: str, file
 
 
 def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sensors: Sensors | None = None,
-                    track_start: float = -50.0, track_end: float = 5000.0, reach: float | None = None) -> TrackBuild:
+                    track_start: float = -50.0, track_end: float = 5000.0, reach: float | None = None,
+                    top_speed: float = convolution.MULTIRATE_TOP_SPEED) -> TrackBuild:
     """The track FMU for `wheels` wheels on one rail of the site, kernels for `step` out to
     `reach` m each side (default: 20 m, 30 m where the ground couples the supports; soft
-    ground near its critical speed needs more, docs/site-format.md)."""
+    ground near its critical speed needs more, docs/site-format.md), its multirate sum set
+    up for wheels up to `top_speed` m/s (a faster one is warned of, once, and its error
+    bound grows as the square of its speed)."""
     import time
 
     sensors = sensors or Sensors()
@@ -176,6 +179,8 @@ def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sens
         raise ValueError(f"wheels = {wheels!r}: must be a whole number from 1 to 256")
     if not (isinstance(reach, (int, float)) and np.isfinite(reach) and reach > 0):
         raise ValueError(f"reach = {reach!r} m: must be a distance > 0")
+    if not (isinstance(top_speed, (int, float)) and np.isfinite(top_speed) and top_speed > 0):
+        raise ValueError(f"top_speed = {top_speed!r} m/s: must be a speed > 0")
     if not track_start < track_end:
         raise ValueError(f"track_start = {track_start!r} m must lie before track_end = {track_end!r} m")
     start = time.perf_counter()
@@ -186,7 +191,8 @@ def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sens
     variables = track_variables(wheels, sensors, kernel.instantaneous_compliance, step, track_start, track_end,
                                 kernel.compliance_at_lag(2))
     model_id = "Track_" + _digest(site.name, repr(site.track()), step, wheels, sensors, track_start, track_end,
-                                  *(() if reach == DEFAULT_REACH else (reach,)))
+                                  *(() if reach == DEFAULT_REACH else (reach,)),
+                                  *(() if top_speed == convolution.MULTIRATE_TOP_SPEED else (float(top_speed),)))
     config = {
         "description": f"Track and subgrade of {site.name}: {site.description}. One rail, {wheels} wheels, "
                        f"kernels for a {step:g} s step (memory {kernel.memory:.3f} s)."
@@ -194,11 +200,11 @@ def build_track_fmu(site: Site, wheels: int, out: Path, step: float = 1e-4, sens
                           "enter as fixed sources."),
         "wheels": wheels, "rail_points": list(sensors.rail_points), "sleepers": list(sensors.sleepers),
         "track_start": track_start, "track_end": track_end, "variables": variables,
-        "multirate": convolution.multirate_plan(kernel),
+        "multirate": convolution.multirate_plan(kernel, top_speed=top_speed),
         "defects": (overridden * kernel.spacing).tolist(),
     }
     if defects is not None:
-        config["defects_multirate"] = convolution.defect_plan(defects)
+        config["defects_multirate"] = convolution.defect_plan(defects, top_speed)
     files = {
         f"{model_id}_config.json": json.dumps(config, indent=1).encode(),
         f"{model_id}_kernel.npz": _saved(kernel),

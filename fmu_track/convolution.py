@@ -116,6 +116,8 @@ class Convolution:
         else:
             plan = {"levels": [], "tables": []}
         levels = [tuple(level) for level in plan["levels"]]
+        # The fastest wheel (m/s) the levels keep their error bound for; any speed without them.
+        self.top_speed = float(plan.get("top_speed", MULTIRATE_TOP_SPEED)) if levels else math.inf
         self._tail_tables = {self._index[name] for name in plan["tables"]}
         self._tail = _Tail(self._tables, levels, n_sources, sorted(self._tail_tables))
         self.levels = levels
@@ -378,6 +380,7 @@ class WithDefects:
             fixed_plan = defect_plan(defects)
         self.fixed = Convolution(defects, n_wheels, self.main.compiled, self.main.multirate, plan=fixed_plan)
         self.lags, self.levels, self.compiled = self.main.lags, self.main.levels, self.main.compiled
+        self.top_speed = min(self.main.top_speed, self.fixed.top_speed)
         # Each defect's table is read at its own receiver only: one sum per defect, for this
         # step's fixed force and the next one's from the forces so far (rows of _fixed); the
         # one after (row 2) only when asked for, as a Jacobi master's track asks.
@@ -713,9 +716,10 @@ def _block_term(flat, b0, b1, s1, moment, w, fa, fb, ga, gb) -> float:
 # middle), plus its second difference times D^2 (lag - middle)^2 / 2; the level takes
 # these sums' absolute values, block by block.  A level (start lag, B) is used only
 # beyond the lag where these, summed over the rest of the kernel with D that of a wheel
-# at MULTIRATE_TOP_SPEED, are below MULTIRATE_TOLERANCE of the absolute sum of the
-# kernel's strongest row: the error is then below that fraction of the response to a
-# constant force of size dF (or F, for the travel).  The tests hold it to the plain sum.
+# at the plan's top speed (MULTIRATE_TOP_SPEED unless the track FMU is built for another),
+# are below MULTIRATE_TOLERANCE of the absolute sum of the kernel's strongest row: the
+# error is then below that fraction of the response to a constant force of size dF (or F,
+# for the travel).  The tests hold it to the plain sum.
 MULTIRATE_TOLERANCE = 1e-3
 MULTIRATE_TOP_SPEED = 100.0  # m/s; a faster wheel's error grows as the square of its speed
 BLOCK_SIZES = (4, 8, 16, 32, 64)
@@ -795,23 +799,28 @@ def _level_fits(start: int, size: int, lags: int, earlier=None) -> bool:
             and (earlier is None or (size > earlier[1] and start >= earlier[0] + size)))
 
 
-def multirate_plan(kernel, lead=("displacement",)) -> dict:
+def multirate_plan(kernel, lead=("displacement",), top_speed: float = MULTIRATE_TOP_SPEED) -> dict:
     """The multirate levels of a kernel and the tables they serve: {"levels": [[start lag,
-    block size], ..], "tables": [names]}.  The levels come from the `lead` tables (the
-    displacement, which every step sums; the defects' forces for fixed-force kernels); a
-    table they would sum less accurately is summed at full rate."""
-    travel = MULTIRATE_TOP_SPEED * kernel.dt * kernel.phases.size / kernel.spacing  # cells a step
+    block size], ..], "tables": [names], "top_speed": m/s}.  The levels come from the `lead`
+    tables (the displacement, which every step sums; the defects' forces for fixed-force
+    kernels) for wheels up to `top_speed`; a table they would sum less accurately is summed
+    at full rate.  A lower top speed lets blocks start earlier where the wheels' travel
+    within a block is what holds them back (soft ground's long kernels)."""
+    if not (math.isfinite(top_speed) and top_speed > 0):
+        raise ValueError(f"top_speed = {top_speed!r} m/s: must be a speed > 0")
+    travel = top_speed * kernel.dt * kernel.phases.size / kernel.spacing  # cells a step
     levels = multirate_levels([kernel.tables[name] for name in lead], travel)
     # (The lead tables fit their own levels by construction.)
     tables = [name for name in kernel.tables if levels and (
         name in lead or _tail_fits(kernel.tables[name], levels, travel))]
-    return {"levels": [[int(start), int(size)] for start, size in levels], "tables": tables}
+    return {"levels": [[int(start), int(size)] for start, size in levels], "tables": tables,
+            "top_speed": float(top_speed)}
 
 
-def defect_plan(defects) -> dict:
+def defect_plan(defects, top_speed: float = MULTIRATE_TOP_SPEED) -> dict:
     """multirate_plan of a track's fixed-force kernels (fmu_track.defects), the levels from
     every defect's force."""
-    return multirate_plan(defects, [name for name in defects.tables if name.startswith("defect_")])
+    return multirate_plan(defects, [name for name in defects.tables if name.startswith("defect_")], top_speed)
 
 
 def _checked_plan(plan, names, lags: int) -> dict:
@@ -819,9 +828,12 @@ def _checked_plan(plan, names, lags: int) -> dict:
     try:
         levels = [(int(start), int(size)) for start, size in plan["levels"]]
         tables = [str(name) for name in plan["tables"]]
-    except (KeyError, TypeError, ValueError):
+        top_speed = float(plan.get("top_speed", MULTIRATE_TOP_SPEED))  # plans of earlier FMUs have none
+    except (KeyError, TypeError, ValueError, AttributeError):
         raise ValueError(f"multirate plan {plan!r}: must be {{'levels': [[start lag, block size], ..], "
-                         "'tables': [table names]}") from None
+                         "'tables': [table names], 'top_speed': m/s}") from None
+    if not (math.isfinite(top_speed) and top_speed > 0):
+        raise ValueError(f"multirate plan: top_speed = {top_speed!r} m/s must be a speed > 0")
     for k, (start, size) in enumerate(levels):
         earlier = levels[k - 1] if k else None
         if not _level_fits(start, size, lags, earlier):
@@ -831,7 +843,7 @@ def _checked_plan(plan, names, lags: int) -> dict:
     unknown = sorted(set(tables) - set(names))
     if unknown or (levels and "displacement" in names and "displacement" not in tables):
         raise ValueError(f"multirate plan: tables {tables} must be among {names} and hold the displacement")
-    return {"levels": levels, "tables": tables if levels else []}
+    return {"levels": levels, "tables": tables if levels else [], "top_speed": top_speed}
 
 
 def _tail_fits(table: np.ndarray, levels, travel: float = 0.0, tolerance: float = MULTIRATE_TOLERANCE) -> bool:

@@ -310,10 +310,10 @@ class TrackFmu(Fmi2Slave):
 
     def _top_speed(self) -> float:
         """The speed (m/s) above which a train is warned of, once: the multirate sum's."""
-        return self.engine.MULTIRATE_TOP_SPEED if self.conv.levels and not self._warned else math.inf
+        return math.inf if self._warned else self.conv.top_speed
 
     def _warn_speed(self, what: str, speed: float) -> None:
-        top = self.engine.MULTIRATE_TOP_SPEED
+        top = self.conv.top_speed
         self._warned = True
         self.log(f"{what} is above the {top:g} m/s this track FMU's multirate sum was set up for: its error bound "
                  f"grows as the square of the speed, {(speed / top) ** 2:.3g} times the 1e-3 of the peak it keeps "

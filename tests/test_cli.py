@@ -85,6 +85,8 @@ def test_run_refuses_a_bad_scenario_with_one_line(tmp_path, capsys):
     (["build-track", "kingston-site1", "--wheels", "0", "--out", "x.fmu"], "--wheels '0': expected a whole number"),
     (["build-track", "kingston-site1", "--wheels", "4", "--step", "-1", "--out", "x.fmu"], "--step '-1'"),
     (["build-track", "kingston-site1", "--wheels", "4", "--reach", "0", "--out", "x.fmu"], "--reach '0': expected a distance > 0 m"),
+    (["build-track", "kingston-site1", "--wheels", "4", "--top-speed", "-5", "--out", "x.fmu"],
+     "--top-speed '-5': expected a speed > 0 km/h"),
     (["build-vehicle", "tgv", "--out", "x.fmu"], "tgv"),
     (["build-vehicle", "acela-coach", "--irregularity", "fra:9", "--out", "x.fmu"], "fra:CLASS:SEED"),
     (["run", "missing.toml"], "missing.toml: no such scenario file"),
@@ -151,8 +153,9 @@ def test_soil_csv_and_plot_writers(tmp_path):
 
 def test_build_track_checks_its_kernels_against_the_moving_load_solution(capsys, tmp_path):
     code, out, _ = run(capsys, "build-track", "kingston-site1", "--wheels", "1", "--step", "5e-4", "--out",
-                       str(tmp_path / "track.fmu"), "--check", "150,300", "--json")
+                       str(tmp_path / "track.fmu"), "--check", "150,300", "--top-speed", "320", "--json")
     assert code == 0
+    assert json.loads(out)["top_speed_kmh"] == 320.0
     checks = json.loads(out)["kernel_check"]
     assert [c["speed_kmh"] for c in checks] == [150.0, 300.0]
     for c in checks:

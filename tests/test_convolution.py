@@ -1,10 +1,12 @@
 """The convolution sum: the numpy sum against the definition written out term by term, the
 compiled loop against the numpy sum, the compiled Gauss-Seidel step against the same step
 made of pushes and sums, and the multirate tail against the plain sum."""
+import math
+
 import numpy as np
 import pytest
 
-from fmu_track.convolution import Convolution, multirate_plan
+from fmu_track.convolution import MULTIRATE_TOP_SPEED, Convolution, multirate_plan
 from fmu_track.kernel import build_kernel
 from fmu_track.site import load_site
 
@@ -296,9 +298,35 @@ def test_a_plan_given_is_the_plan_worked_out_and_a_bad_one_is_refused(kernel):
     for bad, reason in (({"levels": [[4, 3]], "tables": ["displacement"]}, "does not fit"),
                         ({"levels": [[kernel.lags, 4]], "tables": ["displacement"]}, "does not fit"),
                         ({"levels": plan["levels"], "tables": ["velocity"]}, "hold the displacement"),
-                        ({"levels": plan["levels"]}, "must be")):
+                        ({"levels": plan["levels"]}, "must be"),
+                        ({**plan, "top_speed": -1.0}, "must be a speed > 0")):
         with pytest.raises(ValueError, match=reason):
             Convolution(kernel, 4, plan=bad)
+    # A plan from an FMU built before plans carried their speed is one for MULTIRATE_TOP_SPEED.
+    old = Convolution(kernel, 4, plan={"levels": plan["levels"], "tables": plan["tables"]})
+    assert old.top_speed == MULTIRATE_TOP_SPEED == plan["top_speed"]
+
+
+def test_a_plan_for_slower_wheels_blocks_no_later_and_keeps_the_plain_sum_at_its_speed(kernel):
+    """The travel within a block is part of the tail's error bound: a plan for wheels up to
+    45 m/s starts each block size no later than the one for 100 m/s, and a run at about
+    40 m/s on it stays within 1e-3 of the peak of the plain sum.  The plan carries its speed,
+    which the track FMU warns above."""
+    pytest.importorskip("numba")
+    slow, fast = multirate_plan(kernel, top_speed=45.0), multirate_plan(kernel)
+    assert slow["top_speed"] == 45.0 and fast["top_speed"] == MULTIRATE_TOP_SPEED
+    starts = {size: start for start, size in fast["levels"]}
+    assert slow["levels"] and all(start <= starts.get(size, kernel.lags) for start, size in slow["levels"])
+    tail, plain = Convolution(kernel, 4, plan=slow), Convolution(kernel, 4, multirate=False)
+    assert tail.top_speed == 45.0 and plain.top_speed == math.inf
+    steps = 3 * kernel.lags
+    (u_tail, free_tail, _), (u_plain, free_plain, _) = (wheels_run(kernel, c, steps, np.random.default_rng(4))
+                                                       for c in (tail, plain))
+    peak = np.abs(u_plain).max()
+    assert np.abs(u_tail - u_plain).max() <= 1e-3 * peak
+    assert np.abs(free_tail - free_plain).max() <= 1e-3 * peak
+    with pytest.raises(ValueError, match="must be a speed > 0"):
+        multirate_plan(kernel, top_speed=0.0)
 
 
 def test_warm_up_compiles_what_a_run_then_uses(kernel):

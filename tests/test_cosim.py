@@ -223,6 +223,22 @@ def test_a_train_accelerating_past_the_multirate_top_speed_is_warned_of_once(fmu
     assert result.values.shape[0] == steps + 1 and np.all(np.isfinite(result.values))
 
 
+
+def test_a_track_fmu_built_for_slower_wheels_warns_above_its_own_top_speed(fmus):
+    """build_track_fmu(top_speed=...) sets the multirate sum up for wheels up to that speed
+    (its plan, in the FMU's configuration, says so) and the FMU warns above it, once."""
+    folder, _, vehicle = fmus
+    slow = build_track_fmu(load_site("kingston-site1"), 4, folder / "slow.fmu", DT, top_speed=30.0)
+    with pytest.raises(ValueError, match="must be a speed > 0"):
+        build_track_fmu(load_site("kingston-site1"), 4, folder / "never.fmu", DT, top_speed=-1.0)
+    assert not (folder / "never.fmu").exists()
+    for speed, warned in ((25.0, 0), (40.0, 1)):
+        text = vehicle_on_track(f"slow{speed:g}", slow.path, vehicle, folder / "slow", speed, 20.0, 20 * DT)
+        warnings = run(load_scenario(write_scenario(folder / "slow.toml", text)),
+                       show_progress=False).summary()["fmu_warnings"]
+        assert len(warnings) == warned
+    assert "preload_speed = 40 m/s is above the 30 m/s" in warnings[0]
+
 def test_a_failing_fmu_is_named_with_its_own_message(fmus):
     """fmpy keeps one logger callback for the whole process; the master still tells which
     FMU said what, from the instance name each gives."""
