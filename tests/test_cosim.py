@@ -223,7 +223,6 @@ def test_a_train_accelerating_past_the_multirate_top_speed_is_warned_of_once(fmu
     assert result.values.shape[0] == steps + 1 and np.all(np.isfinite(result.values))
 
 
-
 def test_a_track_fmu_built_for_slower_wheels_warns_above_its_own_top_speed(fmus):
     """build_track_fmu(top_speed=...) sets the multirate sum up for wheels up to that speed
     (its plan, in the FMU's configuration, says so) and the FMU warns above it, once."""
