@@ -41,10 +41,13 @@ _unsigned = int if numba is None else numba.uint64
 SAME_POSITION = 1e-9
 # The responses of a support to forces on the rail (the kernels' support tables).
 SUPPORT_TABLES = ("sleeper_displacement", "sleeper_acceleration", "subgrade_force")
-# The worker thread that sums ahead (see Convolution.advancer): control[0] says what it is
-# to do, control[1] whether its last sum is still valid, control[2] counts the steps that
-# took it.
-IDLE, WORK, STOP = 0, 1, 2
+# The worker thread that sums ahead (see Convolution.advancer) shares its sum in chunks
+# with the track's step, which takes what the worker has not begun when it comes for the
+# sum: control[NEXT] is the next chunk to take, control[DONE] the chunks finished,
+# control[CHUNKS] how many there are, control[VALID] whether the last sum is still valid,
+# control[AHEAD] counts the steps that took it, control[TAKEN] the chunks the step took,
+# and control[STOP] ends the worker.
+NEXT, DONE, CHUNKS, VALID, AHEAD, TAKEN, STOP = range(7)
 # Turns a waiting thread spins before it yields the processor, and yields before it sleeps
 # (100 us a time): a co-simulation step comes every 20 to 200 us.
 SPINS, YIELDS = 1 << 14, 1 << 12
@@ -108,7 +111,7 @@ class Convolution:
         self._bound = None  # advance()'s own advancer, on arrays it copies the inputs into
         # The worker's sum for the coming step's free displacement (without that step's
         # forces), and where it was taken; see advancer(ahead_thread=True).
-        self._control = np.zeros(3, dtype=np.int64)
+        self._control = np.zeros(7, dtype=np.int64)
         self._pre_at, self._pre = np.zeros(self._receivers), np.zeros(self._receivers)
         self._worker = None
         if self.multirate:
@@ -124,6 +127,12 @@ class Convolution:
         self._no_levels = np.zeros((6, 0), dtype=np.int64)
         shown = self._index.get("displacement")  # the fixed-force kernels of defects have none
         self._advance_levels = self._tail.levels if shown in self._tail_tables else self._no_levels
+        # The worker's sum in chunks (see _sum_chunks): each source's full-rate lags, then
+        # each source's levels; the step's share of them, and its scratch.
+        chunks = n_sources * (2 if self._advance_levels.shape[1] else 1)
+        self._control[[NEXT, DONE, CHUNKS]] = chunks  # none to take
+        self._partial = np.zeros((chunks, self._receivers))
+        self._work, self._slots = np.zeros((4, self._receivers)), np.zeros(4, dtype=np.int64)
 
     @property
     def steps(self) -> int:
@@ -137,7 +146,7 @@ class Convolution:
     def clear(self) -> None:
         """Forget every force recorded."""
         self._quiet()
-        self._control[2] = 0
+        self._control[[AHEAD, TAKEN]] = 0
         self._state[1] = 0
         for buffer in (self._hv, self._hp, self._past, self._free_state):
             buffer[:] = 0
@@ -251,14 +260,14 @@ class Convolution:
             _advance_compiled, self._tables, self._index["displacement"], forces, positions, self._hv, self._hp,
             self._state, self._lo, self._inv_step, self.kernel.spacing, self._past, self._free_state, self._free,
             SAME_POSITION, displacement, free, bounds, t.tables, t.levels, self._advance_levels, t.head, t.sums, t.v,
-            t.p, control, self._pre_at, self._pre)
+            t.p, control, self._pre_at, self._pre, self._partial, self._work, self._slots)
 
     def _start_worker(self) -> None:
         t = self._tail
-        self._control[0] = IDLE
+        self._control[STOP] = 0
         args = (self._control, self._tables, t.tables, self._index["displacement"], self._hv, self._hp,
                 self._state, self._advance_levels, t.head, t.v, t.p, self._lo, self._inv_step, self._pre_at,
-                self._pre)
+                self._partial)
         thread = threading.Thread(target=_ahead_compiled, args=args, name=WORKER_NAME, daemon=True)
         thread.start()
         # The thread holds the arrays only, so the convolution can be collected, which ends it.
@@ -272,7 +281,12 @@ class Convolution:
     @property
     def steps_ahead(self) -> int:
         """Steps whose free displacement came from the worker's sum."""
-        return int(self._control[2])
+        return int(self._control[AHEAD])
+
+    @property
+    def chunks_taken(self) -> int:
+        """Chunks of the worker's sums that the steps took themselves, finding them not begun."""
+        return int(self._control[TAKEN])
 
     def close(self) -> None:
         """End the worker thread of an advancer(ahead_thread=True), if there is one; a later
@@ -280,14 +294,14 @@ class Convolution:
         if self._worker is not None:
             self._worker()
             self._worker = None
-            self._control[1] = 0
+            self._control[VALID] = 0
 
     def _quiet(self) -> None:
         """Before the history changes outside a threaded step: the worker's sum finished
         and no longer valid."""
         if self._worker is not None:
             _wait_compiled(self._control)
-        self._control[1] = 0
+        self._control[VALID] = 0
 
     def _respond(self, x, displacement, free) -> None:
         ahead_at = 3 * x - 3 * self._past[1] + self._past[0]
@@ -628,6 +642,13 @@ def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, mo
     sum over blocks (see _Tail), a block every `stride` columns: hv[3] and hv[4] are the
     shares of the forces' first moments, which take the block slopes `moment` columns on
     from the block means."""
+    _sources_compiled(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, moment, stride, 0, hv.shape[1],
+                      np.empty((4, x.size)))
+
+
+def _sum_sources(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, moment, stride, j0, j1,
+                 work) -> None:
+    """_sum_loop over sources j0 .. j1 - 1 only, in the scratch `work` (4, receivers)."""
     n_phase, n_offset1, lags1 = tables.shape[1], tables.shape[2], tables.shape[3]
     last = n_offset1 - 3  # the highest cell start, offsets[last] .. offsets[last + 1] (one row is padding)
     top = float(last + 1)
@@ -638,11 +659,10 @@ def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, mo
     u1, um = _unsigned(s1), _unsigned(moment)
     flat = tables.reshape(-1)
     nr = x.size
-    cells, near, total = np.empty(nr), np.empty(nr), np.empty(nr)
-    at = np.empty(nr, dtype=np.int64)
+    cells, near, total, at = work[0], work[1], work[2], work[3]  # at: receiver indices
     for r in range(nr):
         cells[r] = (x[r] - lo) * inv_step
-    for j in range(hv.shape[1]):
+    for j in range(j0, j1):
         # One source's history as contiguous 1-D views: the compiler then streams them.
         C, A, B = hv[0, j, head:head + rows], hv[1, j, head:head + rows], hv[2, j, head:head + rows]
         P0, P1 = hp[0, j, head:head + rows], hp[1, j, head:head + rows]
@@ -690,7 +710,7 @@ def _sum_loop(tables, which, ahead, x, hv, hp, head, rows, lo, inv_step, out, mo
                         total[e] += _block_term(flat, _unsigned(r0 + i * s1), _unsigned(r1 + i * s1), u1, um, s - i,
                                                 fa, fb, ga, gb)
             for e in range(k):
-                out[q, at[e]] += total[e]
+                out[q, int(at[e])] += total[e]
 
 
 def _block_term(flat, b0, b1, s1, moment, w, fa, fb, ga, gb) -> float:
@@ -963,16 +983,26 @@ def _sum_multirate(tables, coarse, which, ahead, x, hv, hp, head, steps, levels,
     """out[q] += the sum of table which[q], ahead[q] steps ahead: the lags before the first
     level at full rate (_sum_loop on the step history), each level's lags over its blocks
     (_sum_loop on the block history and the block means)."""
+    _part_compiled(tables, coarse, which, ahead, x, hv, hp, head, steps, levels, bhead, bv, bp, lo, inv_step, out,
+                   0, hv.shape[1], 0, levels.shape[1] + 1, np.empty((4, x.size)), np.zeros(2, dtype=np.int64))
+
+
+def _sum_part(tables, coarse, which, ahead, x, hv, hp, head, steps, levels, bhead, bv, bp, lo, inv_step, out, j0,
+              j1, p0, p1, work, slots) -> None:
+    """_sum_multirate over sources j0 .. j1 - 1 and parts p0 .. p1 - 1 only (part 0 the
+    full-rate lags, part l + 1 level l), in the scratch `work` (4, receivers) and `slots`
+    (2 integers)."""
     lags = hv.shape[2] // 2
     rows = min(steps, lags)
     n_levels = levels.shape[1]
-    one, lag = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    one, lag = slots[0:1], slots[1:2]
     for q in range(which.size):
         one[0], a = which[q], ahead[q]
         row = out[q:q + 1]
         m = _aligned_compiled(levels[0, 0] - a, levels[1, 0], steps) if n_levels else rows
-        lag[0] = a
-        _sum_compiled(tables, one, lag, x, hv, hp, head, min(m, rows), lo, inv_step, row, 0, 1)
+        if p0 == 0:
+            lag[0] = a
+            _sources_compiled(tables, one, lag, x, hv, hp, head, min(m, rows), lo, inv_step, row, 0, 1, j0, j1, work)
         for level in range(n_levels):
             if m >= steps:
                 break
@@ -984,9 +1014,10 @@ def _sum_multirate(tables, coarse, which, ahead, x, hv, hp, head, steps, levels,
             k0 = d // size
             b0 = steps // size - (steps - m) // size
             n = min((following - m) // size if not last else blocks, (steps - m) // size, blocks - k0, capacity - b0)
-            if n > 0:
+            if n > 0 and p0 <= level + 1 < p1:
                 lag[0] = col + 2 * ((d % size) * (blocks + 1) + k0)
-                _sum_compiled(coarse, one, lag, x, bv, bp, ring + bhead[level] + b0, n, lo, inv_step, row, 1, 2)
+                _sources_compiled(coarse, one, lag, x, bv, bp, ring + bhead[level] + b0, n, lo, inv_step, row, 1, 2,
+                                  j0, j1, work)
             m = following
 
 
@@ -996,9 +1027,11 @@ def _sum_multirate(tables, coarse, which, ahead, x, hv, hp, head, steps, levels,
 if numba is not None:
     _block_term = numba.njit(_block_term, inline="always", boundscheck=False, fastmath={"reassoc", "contract"},
                              cache=__name__ == "fmu_track.convolution")
-_sum_compiled = None if numba is None else numba.njit(
-    _sum_loop, boundscheck=False, nogil=True, fastmath={"reassoc", "contract"},
+_sources_compiled = None if numba is None else numba.njit(
+    _sum_sources, boundscheck=False, nogil=True, fastmath={"reassoc", "contract"},
     cache=__name__ == "fmu_track.convolution")
+_sum_compiled = None if numba is None else numba.njit(
+    _sum_loop, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")
 
 
 def _record(positions, forces, n_phase, hv, hp, state, spacing, inv_step, levels, bhead, sums, bv, bp):
@@ -1016,7 +1049,7 @@ def _record(positions, forces, n_phase, hv, hp, state, spacing, inv_step, levels
 
 def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step, spacing, past, free_state, free,
                   same, displacement, free_out, bounds, coarse, levels, sum_levels, bhead, sums, bv, bp, control,
-                  pre_at, pre) -> bool:
+                  pre_at, pre, partial, work, slots) -> bool:
     """Convolution.advance as one compiled call: the push, the reuse test and the two sums
     (multirate over `sum_levels`, which may be none); `free` is the kept free
     displacement, `free_out` the caller's copy.  False, with nothing done, for a force
@@ -1025,12 +1058,22 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
     With a worker (`control` not empty) the free displacement is the worker's sum `pre`,
     taken at `pre_at` before the step, plus the step's own forces, when the wheels' next
     positions are those it guessed; it hands the worker the next guess as soon as the
-    step's forces are recorded."""
+    step's forces are recorded.  The step takes the chunks of that sum the worker has not
+    begun (in `partial`, with the scratch `work` and `slots`)."""
     n = positions.size
     nr = past.shape[1]
     threaded = control.size > 0
     if threaded:
+        control[TAKEN] += _chunks_compiled(control, tables, coarse, table, hv, hp, state, sum_levels, bhead, bv, bp, lo, inv_step, pre_at,
+                         partial, work, slots)
         _wait_compiled(control)
+        if control[VALID]:
+            # In the chunks' order, whoever took them: the same sum to the last bit.
+            for r in range(nr):
+                pre[r] = 0.0
+            for c in range(partial.shape[0]):
+                for r in range(nr):
+                    pre[r] += partial[c, r]
     for j in range(n):
         if not (math.isfinite(forces[j]) and bounds[0] <= positions[j] <= bounds[1]
                 and (j >= nr or abs(positions[j] - past[1, j]) <= bounds[2])):
@@ -1041,20 +1084,19 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
     ahead_at = np.empty(nr)
     for j in range(nr):  # loops, not array expressions: each of those allocates
         ahead_at[j] = 3 * at[j] - 3 * past[1, j] + past[0, j]
-    guessed = threaded and control[1] != 0
+    guessed = threaded and control[VALID] != 0
     for j in range(nr):
         guessed = guessed and abs(ahead_at[j] - pre_at[j]) <= same
-    earlier = pre
     if guessed:
         ahead_at[:] = pre_at
-        earlier = pre.copy()  # the worker is about to write the next
-    if threaded and control[0] != STOP:  # an advancer outliving close() sums in the call
+    if threaded and control[STOP] == 0:  # an advancer outliving close() sums in the call
         # The worker starts on the next step's sum now, the history being complete: where
         # the wheels will be a step after next, if they keep their acceleration.
         for j in range(nr):
             pre_at[j] = 6 * at[j] - 8 * past[1, j] + 3 * past[0, j]
-        control[1] = 1
-        _store_release(control, 0, WORK)
+        control[VALID] = 1
+        control[DONE] = 0
+        _store_release(control, NEXT, 0)
     which = np.full(1, table, dtype=np.int64)
     now, later = np.zeros(1, dtype=np.int64), np.ones(1, dtype=np.int64)
     reuse = free_state[0] != 0.0
@@ -1074,8 +1116,8 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
         # The blocks are aligned on the absolute step count, so the worker's sum and the
         # step's own forces are the terms of the full sum, to rounding.
         _sum_compiled(tables, which, later, ahead_at, hv, hp, head, 1, lo, inv_step, out, 0, 1)
-        out[0] += earlier
-        control[2] += 1
+        out[0] += pre
+        control[AHEAD] += 1
     else:
         _multirate_compiled(tables, coarse, which, later, ahead_at, hv, hp, head, steps, sum_levels, bhead, bv,
                             bp, lo, inv_step, out)
@@ -1138,24 +1180,45 @@ def _defects_loop(forces, positions, bounds, past, at, tables, in_tail, rows, fi
     return True
 
 
-def _sum_ahead(control, tables, coarse, table, hv, hp, state, levels, bhead, bv, bp, lo, inv_step, at, pre) -> None:
-    """The worker thread's loop, until told to stop: on each request the free
-    displacement at `at` two steps after the newest, from the forces recorded so far, into
-    `pre` (the part of the next step's free displacement that the next step's forces do
-    not touch).  It spins while it waits, then yields, then sleeps."""
-    which, ahead = np.full(1, table, dtype=np.int64), np.full(1, 2, dtype=np.int64)
-    out = np.zeros((1, at.size))
+def _sum_chunks(control, tables, coarse, table, hv, hp, state, levels, bhead, bv, bp, lo, inv_step, at,
+                partial, work, slots) -> int:
+    """Take chunks of the worker's sum (the free displacement at `at` two steps after the
+    newest, from the forces recorded so far) until none is left: chunk c < n (the
+    sources) is source c's full-rate lags, chunk n + j source j's levels, each into its row
+    of `partial`.  Both threads take them, the worker first; work and slots: the taker's
+    scratch, (4, receivers) and 4 integers.  Returns how many it took."""
+    n, chunks = hv.shape[1], control[CHUNKS]
+    slots[0], slots[1] = table, 2
+    taken = 0
+    while True:
+        c = _fetch_add(control, NEXT, 1)
+        if c >= chunks:
+            return taken
+        taken += 1
+        j = c % n
+        row = partial[c:c + 1]
+        for r in range(row.shape[1]):
+            row[0, r] = 0.0
+        p0, p1 = (0, 1) if c < n else (1, levels.shape[1] + 1)
+        _part_compiled(tables, coarse, slots[0:1], slots[1:2], at, hv, hp, state[0], state[1], levels, bhead, bv, bp,
+                       lo, inv_step, row, j, j + 1, p0, p1, work, slots[2:4])
+        _fetch_add(control, DONE, 1)
+
+
+def _sum_ahead(control, tables, coarse, table, hv, hp, state, levels, bhead, bv, bp, lo, inv_step, at,
+               partial) -> None:
+    """The worker thread's loop, until told to stop: it takes the chunks of each sum as
+    they are handed out (_sum_chunks).  It spins while it waits, then yields, then
+    sleeps."""
+    work, slots = np.zeros((4, at.size)), np.zeros(4, dtype=np.int64)
+    chunks = control[CHUNKS]
     waited = 0
     while True:
-        order = _load_acquire(control, 0)
-        if order == WORK:
-            out[0] = 0.0
-            _multirate_compiled(tables, coarse, which, ahead, at, hv, hp, state[0], state[1], levels, bhead, bv,
-                                bp, lo, inv_step, out)
-            pre[:] = out[0]
-            _store_release(control, 0, IDLE)
+        if _load_acquire(control, NEXT) < chunks:
+            _chunks_compiled(control, tables, coarse, table, hv, hp, state, levels, bhead, bv, bp, lo, inv_step, at,
+                             partial, work, slots)
             waited = 0
-        elif order == STOP:
+        elif _load_acquire(control, STOP) != 0:
             return
         else:
             waited += 1
@@ -1170,9 +1233,9 @@ def _pause(waited) -> None:
 
 
 def _wait(control) -> None:
-    """Until the worker has finished what it was given."""
+    """Until every chunk handed out is finished."""
     waited = 0
-    while _load_acquire(control, 0) == WORK:
+    while _load_acquire(control, DONE) < control[CHUNKS]:
         waited += 1
         if waited > SPINS:
             _sched_yield()
@@ -1180,7 +1243,7 @@ def _wait(control) -> None:
 
 def _stop(control) -> None:
     _wait_compiled(control)
-    _store_release(control, 0, STOP)
+    _store_release(control, STOP, 1)
 
 
 def _end_worker(control, thread) -> None:
@@ -1202,11 +1265,12 @@ def worker_default() -> bool:
 
 
 if numba is None:
-    _aligned_compiled = _entry_compiled = _push_compiled = _multirate_compiled = _record_compiled = None
+    _aligned_compiled = _entry_compiled = _push_compiled = _multirate_compiled = _part_compiled = None
+    _record_compiled = None
 else:
-    _aligned_compiled, _entry_compiled, _push_compiled, _multirate_compiled, _record_compiled = (
+    _aligned_compiled, _entry_compiled, _push_compiled, _multirate_compiled, _part_compiled, _record_compiled = (
         numba.njit(f, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")
-        for f in (_aligned, _entry, _push_blocks, _sum_multirate, _record))
+        for f in (_aligned, _entry, _push_blocks, _sum_multirate, _sum_part, _record))
 
 _advance_compiled = None if numba is None else numba.njit(
     _advance_loop, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")
@@ -1215,9 +1279,9 @@ _defects_compiled = None if numba is None else numba.njit(
 
 
 # --- the worker's handshake ----------------------------------------------------------
-# The two threads share control[0] through atomic loads and stores: the stores before a
-# release (the history, the guess, the worker's sum) are seen by the thread whose acquire
-# reads it, and the compiler may not hoist a load out of a waiting loop.
+# The two threads share `control` through atomic loads, stores and additions: the stores
+# before a release (the history, the guess, a chunk of the sum) are seen by the thread
+# whose acquire reads it, and the compiler may not hoist a load out of a waiting loop.
 WORKER_AVAILABLE = numba is not None and os.name == "posix"
 if numba is not None:
     @intrinsic
@@ -1226,6 +1290,14 @@ if numba is not None:
             data = context.make_array(signature.args[0])(context, builder, args[0]).data
             return builder.load_atomic(builder.gep(data, [args[1]]), "acquire", 8)
         return array.dtype(array, types.intp), codegen
+
+    @intrinsic
+    def _fetch_add(typingctx, array, index, value):
+        """array[index] += value, atomically; the value before."""
+        def codegen(context, builder, signature, args):
+            data = context.make_array(signature.args[0])(context, builder, args[0]).data
+            return builder.atomic_rmw("add", builder.gep(data, [args[1]]), args[2], "acq_rel")
+        return array.dtype(array, types.intp, array.dtype), codegen
 
     @intrinsic
     def _store_release(typingctx, array, index, value):
@@ -1241,8 +1313,8 @@ if numba is not None:
     else:  # never called: the worker is POSIX only
         _sched_yield = numba.njit(lambda: 0)
         _usleep = numba.njit(lambda microseconds: 0)
-    _pause_compiled, _wait_compiled, _stop_compiled, _ahead_compiled = (
+    _pause_compiled, _wait_compiled, _stop_compiled, _chunks_compiled, _ahead_compiled = (
         numba.njit(f, boundscheck=False, nogil=True, cache=__name__ == "fmu_track.convolution")
-        for f in (_pause, _wait, _stop, _sum_ahead))
+        for f in (_pause, _wait, _stop, _sum_chunks, _sum_ahead))
 else:
-    _pause_compiled = _wait_compiled = _stop_compiled = _ahead_compiled = None
+    _pause_compiled = _wait_compiled = _stop_compiled = _chunks_compiled = _ahead_compiled = None

@@ -2,6 +2,7 @@
 compiled loop against the numpy sum, the compiled Gauss-Seidel step against the same step
 made of pushes and sums, and the multirate tail against the plain sum."""
 import math
+import time
 
 import numpy as np
 import pytest
@@ -136,12 +137,12 @@ def test_the_bound_step_is_advance_and_refuses_bad_inputs_untouched(kernel):
         bound.advance([1e5, np.nan, 1e5, 1e5], x[-1], np.zeros(4), np.zeros(4))
 
 
-def bound_run(kernel, conv, steps, threaded, jitter=0.0, push_at=None, close_at=None):
+def bound_run(kernel, conv, steps, threaded, jitter=0.0, push_at=None, close_at=None, pause=0.0):
     """The wheels of wheels_run (accelerating, so the worker's guess holds) stepped by an
     advancer on arrays in place, with or without the worker thread; `jitter` (m) moves the
     wheels off any guess, `push_at` pushes one force from outside the step there, `close_at`
-    ends the worker there and goes on with the same advancer.  Returns the displacements
-    and free displacements."""
+    ends the worker there and goes on with the same advancer, `pause` (s) waits after each
+    step.  Returns the displacements and free displacements."""
     rng = np.random.default_rng(11)
     t = (np.arange(-2, steps) + 1) * kernel.dt  # and the two steps before the first, on the same path
     x = 0.5 + np.array([0.0, -2.5, -14.0, -16.5])[None, :] + (40 * t + 15 * t ** 2)[:, None]
@@ -160,6 +161,8 @@ def bound_run(kernel, conv, steps, threaded, jitter=0.0, push_at=None, close_at=
         forces[:], positions[:] = f[n], x[n]
         assert step()
         u[n], free[n] = u_now, free_now
+        if pause:
+            time.sleep(pause)
     return u, free
 
 
@@ -186,6 +189,34 @@ def test_the_worker_thread_gives_the_step_summed_in_the_call(kernel, jitter):
     for a, b in zip(want, got):
         assert np.abs(a - b).max() <= 1e-12 * np.abs(a).max()
     threaded.close()
+
+
+def test_the_sum_ahead_is_the_same_to_the_last_bit_whichever_thread_takes_its_chunks(kernel):
+    """The worker's sum comes in chunks, and a step that finds some not yet begun takes
+    them itself: a caller stepping back to back takes many, one that waits after each
+    step leaves them all to the worker.  The chunks are added in their own order, so the
+    outputs are the same to the last bit, and within rounding of the step without a
+    worker."""
+    pytest.importorskip("numba")
+    from fmu_track import convolution
+    if not convolution.WORKER_AVAILABLE:
+        pytest.skip("the worker thread is POSIX only")
+    steps = kernel.lags + 40
+    runs, taken = [], []
+    for pause in (0.0, 2e-4, 0.0):
+        conv = Convolution(kernel, 4)
+        runs.append(bound_run(kernel, conv, steps, True, pause=pause))
+        assert conv.steps_ahead == steps - 3
+        taken.append(conv.chunks_taken)
+        conv.close()
+    assert taken[0] > 0 or taken[2] > 0, taken
+    for a, b in zip(runs[0], runs[1]):
+        assert np.array_equal(a, b)
+    for a, b in zip(runs[0], runs[2]):
+        assert np.array_equal(a, b)
+    want = bound_run(kernel, Convolution(kernel, 4), steps, False)
+    for a, b in zip(want, runs[0]):
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(a).max()
 
 
 def test_the_worker_thread_ends_and_waits_for_the_history_to_change(kernel):
@@ -335,7 +366,8 @@ def test_warm_up_compiles_what_a_run_then_uses(kernel):
     pytest.importorskip("numba")
     from fmu_track import convolution
     names = ("_advance_compiled", "_entry_compiled", "_multirate_compiled", "_push_compiled", "_sum_compiled",
-             "_ahead_compiled", "_wait_compiled", "_stop_compiled", "_pause_compiled", "_record_compiled")
+             "_ahead_compiled", "_wait_compiled", "_stop_compiled", "_pause_compiled", "_record_compiled",
+             "_sources_compiled", "_part_compiled", "_chunks_compiled")
     convolution.warm_up(4)
     compiled = {name: len(getattr(convolution, name).signatures) for name in names}
     conv = Convolution(kernel, 4)
