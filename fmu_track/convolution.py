@@ -124,7 +124,7 @@ class Convolution:
         self._tail_tables = {self._index[name] for name in plan["tables"]}
         self._tail = _Tail(self._tables, levels, n_sources, sorted(self._tail_tables))
         self.levels = levels
-        self._no_levels = np.zeros((8, 0), dtype=np.int64)
+        self._no_levels = np.zeros((6, 0), dtype=np.int64)
         shown = self._index.get("displacement")  # the fixed-force kernels of defects have none
         self._advance_levels = self._tail.levels if shown in self._tail_tables else self._no_levels
         # The worker's sum in chunks (see _sum_chunks): each source's full-rate lags, then
@@ -745,12 +745,6 @@ MULTIRATE_TOP_SPEED = 100.0  # m/s; a faster wheel's error grows as the square o
 BLOCK_SIZES = (4, 8, 16, 32, 64)
 # A block costs about this many full-rate terms: two table values per corner, not one.
 BLOCK_COST = 1.5
-# Levels of blocks this long and longer lay their tables out block by block, shorter ones
-# alignment by alignment (see _Tail): a wheel at speed crosses a table cell within such a
-# block, so one step's blocks share no cache line, and the next step's reads lie beside
-# this step's instead.  Measured on Kingston site 1 at 193 km/h: the step 18 % quicker
-# than with every level alignment by alignment, 14 % than with every one block by block.
-BLOCK_MAJOR_SIZE = 8
 
 
 def _along_path(table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -883,11 +877,11 @@ class _Tail:
     """The block tables and block histories of the multirate levels, flattened so one
     compiled loop serves them all: level l's block m of alignment r (its first lag
     start[l] + r + m size[l], m = 0 .. blocks[l] - 1, then a zero block) has its mean in
-    column col[l] + across[l] r + along[l] m of `tables` and its slope in the column
-    after.  Short blocks lie alignment by alignment (along 2, across 2 (blocks[l] + 1)): a
-    step reads its blocks of a level in a run, four to a cache line; blocks of
-    BLOCK_MAJOR_SIZE steps and more lie block by block (along 2 size[l], across 2): the
-    next step reads the column beside this step's.  A block's mean and slope come in one;
+    column col[l] + 2 (m size[l] + r) of `tables` and its slope in the column after.  So the
+    next step, one alignment on, reads beside this step's reads, four steps to a cache
+    line: a moving wheel crosses table cells from block to block, so laying one step's
+    blocks side by side instead gains little, and on soft ground's long kernels, whose
+    tables do not stay in the caches, loses a third.  A block's mean and slope come in one;
     its block history, newest first from column ring[l] + head[l], in `v` and `p` (kept
     as the step history is, each value written twice, with the shares of the force's
     first moment in time in v[3] and v[4])."""
@@ -925,13 +919,8 @@ class _Tail:
                 c = int(self.col[level])
                 for value, offset in ((total / size, 0), ((first - centre * total) / spread, 1)):
                     # window r + m size of the level -> alignment r's block m
-                    blocks = value[..., :k * size].reshape(value.shape[:-1] + (k, size))
-                    if size >= BLOCK_MAJOR_SIZE:
-                        runs = np.zeros(value.shape[:-1] + (k + 1, size))
-                        runs[..., :k, :] = blocks
-                    else:
-                        runs = np.zeros(value.shape[:-1] + (size, k + 1))
-                        runs[..., :k] = blocks.swapaxes(-1, -2)
+                    runs = np.zeros(value.shape[:-1] + (k + 1, size))
+                    runs[..., :k, :] = value[..., :k * size].reshape(value.shape[:-1] + (k, size))
                     self.tables[t, ..., c + offset:c + offset + 2 * size * (k + 1):2] = runs.reshape(
                         value.shape[:-1] + (-1,))
         width = int((2 * self.capacity).sum())
@@ -940,10 +929,8 @@ class _Tail:
         self.head = np.zeros(self.start.size, dtype=np.int64)
         # The open blocks' sums of positions and forces, and forces times their place.
         self.sums = np.zeros((3, self.start.size, n_sources))
-        major = self.size >= BLOCK_MAJOR_SIZE
-        along, across = np.where(major, 2 * self.size, 2), np.where(major, 2, 2 * (self.blocks + 1))
-        self.levels = np.array([self.start, self.size, self.blocks, self.col, self.ring, self.capacity, along, across],
-                               dtype=np.int64).reshape(8, -1)
+        self.levels = np.array([self.start, self.size, self.blocks, self.col, self.ring, self.capacity],
+                               dtype=np.int64).reshape(6, -1)
 
     def clear(self) -> None:
         for a in (self.v, self.p, self.head, self.sums):
@@ -1030,9 +1017,9 @@ def _sum_part(tables, coarse, which, ahead, x, hv, hp, head, steps, levels, bhea
             b0 = steps // size - (steps - m) // size
             n = min((following - m) // size if not last else blocks, (steps - m) // size, blocks - k0, capacity - b0)
             if n > 0 and p0 <= level + 1 < p1:
-                lag[0] = col + levels[7, level] * (d % size) + levels[6, level] * k0
+                lag[0] = col + 2 * (d % size + size * k0)
                 _sources_compiled(coarse, one, lag, x, bv, bp, ring + bhead[level] + b0, n, lo, inv_step, row, 1,
-                                  levels[6, level], j0, j1, work)
+                                  2 * size, j0, j1, work)
             m = following
 
 

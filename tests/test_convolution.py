@@ -316,35 +316,31 @@ def test_the_multirate_response_is_continuous_in_the_receiver_position(kernel):
         assert np.abs(above - below).max() <= 1e-7 * np.abs(below).max()
 
 
-def test_the_block_tables_hold_each_blocks_mean_and_slope_where_the_level_says(kernel):
-    """Each level's table holds, for every alignment r and block m, the kernel's mean over
-    the block's lags and its least-squares slope, at the column its layout gives: blocks of
-    4 alignment by alignment, of BLOCK_MAJOR_SIZE and more block by block (the test
-    kernel has one level of each), against the block's lags averaged here."""
+def test_the_block_tables_hold_each_blocks_mean_and_slope_block_by_block(kernel):
+    """Each level's table holds, for every block m and alignment r, the kernel's mean over
+    the block's lags and its least-squares slope, side by side, the alignments of one block
+    next to each other (column col + 2 (m size + r)): against the block's lags averaged
+    here, for every level of the test kernel."""
     pytest.importorskip("numba")
-    from fmu_track.convolution import BLOCK_MAJOR_SIZE
     conv = Convolution(kernel, 1)
     t = conv._tail
-    sizes = [size for _, size in conv.levels]
-    assert min(sizes) < BLOCK_MAJOR_SIZE <= max(sizes)
+    assert len(conv.levels) >= 2
     table = kernel.tables["displacement"]
     lags = table.shape[-1]
     padded = np.concatenate([table, np.zeros(table.shape[:-1] + (64,))], axis=-1)
     coarse = t.tables[conv._index["displacement"], :, :table.shape[1]]
+    atol = 1e-12 * np.abs(table).max()
     for level, (start, size) in enumerate(conv.levels):
-        col, along, across = t.levels[3, level], t.levels[6, level], t.levels[7, level]
-        assert (along, across) == ((2 * size, 2) if size >= BLOCK_MAJOR_SIZE else (2, 2 * (t.blocks[level] + 1)))
         u = np.arange(size) - (size - 1) / 2
-        for r in range(size):
-            for m in range(t.blocks[level]):
+        for m in range(t.blocks[level]):
+            for r in range(size):
                 first = start + r + m * size
                 if first >= lags:
                     continue
                 block = padded[..., first:first + size]
-                c = col + across * r + along * m
-                assert np.allclose(coarse[..., c], block.mean(axis=-1), rtol=0, atol=1e-12 * np.abs(table).max())
-                slope = (block * u).sum(axis=-1) / (u * u).sum()
-                assert np.allclose(coarse[..., c + 1], slope, rtol=0, atol=1e-12 * np.abs(table).max())
+                c = t.col[level] + 2 * (m * size + r)
+                assert np.allclose(coarse[..., c], block.mean(axis=-1), rtol=0, atol=atol)
+                assert np.allclose(coarse[..., c + 1], (block * u).sum(axis=-1) / (u * u).sum(), rtol=0, atol=atol)
 
 
 def test_a_plan_given_is_the_plan_worked_out_and_a_bad_one_is_refused(kernel):
