@@ -881,7 +881,8 @@ class _Tail:
     next step, one alignment on, reads beside this step's reads, four steps to a cache
     line: a moving wheel crosses table cells from block to block, so laying one step's
     blocks side by side instead gains little, and on soft ground's long kernels, whose
-    tables do not stay in the caches, loses a third.  A block's mean and slope come in one;
+    tables do not stay in the caches, takes a third longer (docs/benchmarks.md).  A block's
+    mean and slope come in one;
     its block history, newest first from column ring[l] + head[l], in `v` and `p` (kept
     as the step history is, each value written twice, with the shares of the force's
     first moment in time in v[3] and v[4])."""
