@@ -919,11 +919,9 @@ class _Tail:
                 first = r1[..., size:] - r1[..., :-size] - u[1:1 + total.shape[-1]] * total
                 c = int(self.col[level])
                 for value, offset in ((total / size, 0), ((first - centre * total) / spread, 1)):
-                    # window r + m size of the level -> alignment r's block m
-                    runs = np.zeros(value.shape[:-1] + (k + 1, size))
-                    runs[..., :k, :] = value[..., :k * size].reshape(value.shape[:-1] + (k, size))
-                    self.tables[t, ..., c + offset:c + offset + 2 * size * (k + 1):2] = runs.reshape(
-                        value.shape[:-1] + (-1,))
+                    # the window from lag start + i in column col + 2 i (block m, alignment r
+                    # at i = m size + r); the zero block after them stays zero
+                    self.tables[t, ..., c + offset:c + offset + 2 * size * k:2] = value[..., :k * size]
         width = int((2 * self.capacity).sum())
         self.v = np.zeros((5, n_sources, width))
         self.p = np.zeros((2, n_sources, width), dtype=np.int64)
@@ -931,7 +929,7 @@ class _Tail:
         # The open blocks' sums of positions and forces, and forces times their place.
         self.sums = np.zeros((3, self.start.size, n_sources))
         self.levels = np.array([self.start, self.size, self.blocks, self.col, self.ring, self.capacity],
-                               dtype=np.int64).reshape(6, -1)
+                               dtype=np.int64)
 
     def clear(self) -> None:
         for a in (self.v, self.p, self.head, self.sums):
@@ -1018,7 +1016,7 @@ def _sum_part(tables, coarse, which, ahead, x, hv, hp, head, steps, levels, bhea
             b0 = steps // size - (steps - m) // size
             n = min((following - m) // size if not last else blocks, (steps - m) // size, blocks - k0, capacity - b0)
             if n > 0 and p0 <= level + 1 < p1:
-                lag[0] = col + 2 * (d % size + size * k0)
+                lag[0] = col + 2 * d  # block k0, alignment d % size
                 _sources_compiled(coarse, one, lag, x, bv, bp, ring + bhead[level] + b0, n, lo, inv_step, row, 1,
                                   2 * size, j0, j1, work)
             m = following
@@ -1067,8 +1065,8 @@ def _advance_loop(tables, table, forces, positions, hv, hp, state, lo, inv_step,
     nr = past.shape[1]
     threaded = control.size > 0
     if threaded:
-        control[TAKEN] += _chunks_compiled(control, tables, coarse, table, hv, hp, state, sum_levels, bhead, bv, bp, lo, inv_step, pre_at,
-                         partial, work, slots)
+        control[TAKEN] += _chunks_compiled(control, tables, coarse, table, hv, hp, state, sum_levels, bhead, bv, bp,
+                                           lo, inv_step, pre_at, partial, work, slots)
         _wait_compiled(control)
         if control[VALID]:
             # In the chunks' order, whoever took them: the same sum to the last bit.

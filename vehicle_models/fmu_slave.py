@@ -113,6 +113,7 @@ class VehicleFmu(Fmi2Slave):
         self._running = False  # initialisation has ended
         self._quick = False  # do_step's quick path is open (from the end of initialisation)
         self._stepper = None  # that path: the compiled step from the inputs' slots to the outputs'
+        self._dt = None  # the step size it was bound for
 
     def get_real(self, vrs):
         if self._initialising and not self._settled:
